@@ -1,0 +1,33 @@
+"""Config sections both nodes share: the bus and the wire-contract checks."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from typing import Any
+
+from .bus import BusSpec
+from .config import field
+from .wire import DEFAULT_MAX_DELTA_COUNTER, DEFAULT_MAX_FAIL, DEFAULT_TIMEOUT_CYCLES
+
+
+@dataclass(frozen=True)
+class BusConfig:
+    """python-can bus options; unset values fall back to python-can's config, then ``auto``."""
+
+    interface: str | None = field(None, doc="python-can interface name or 'auto'")
+    channel: str | None = field(None, doc="channel, e.g. can0, vcan0 or a multicast group")
+    bitrate: int | None = field(None, gt=0, doc="bit/s")
+    kwargs: dict[str, Any] = field(default_factory=dict, doc="further can.Bus keyword arguments")
+
+    def spec(self) -> BusSpec:
+        return BusSpec(self.interface, self.channel, self.bitrate, dict(self.kwargs))
+
+
+@dataclass(frozen=True)
+class WireConfig:
+    """Checks applied to received frames (see ``abs_common.wire.Parser``)."""
+
+    timeout_cycles: float = field(DEFAULT_TIMEOUT_CYCLES, gt=0, le=100, doc="cycle times without a good frame before a message is invalid")
+    max_fail: int = field(DEFAULT_MAX_FAIL, ge=1, le=100, doc="leaky fail count at which a message is invalid")
+    max_delta_counter: int = field(DEFAULT_MAX_DELTA_COUNTER, ge=1, le=14, doc="largest alive-counter step accepted")
+    e2e_backend: str | None = field(None, doc="'cantools' or 'autosar-e2e'; default: the fastest installed")

@@ -1,0 +1,166 @@
+"""Typed configuration of the ABS controller node."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, replace
+from pathlib import Path
+from typing import Any, Literal
+
+from abs_common import config as cfgmod
+from abs_common.config import ConfigError, deep_merge, field
+from abs_common.dbc import data_dir
+from abs_common.netcfg import BusConfig, WireConfig
+
+LAWS = ("robust", "smc", "smc_minor_loop", "smc_boundary_layer", "rule_based", "none")
+
+
+@dataclass(frozen=True)
+class WheelParams:
+    radius_m: float = field(0.30, gt=0.05, le=1.0, doc="rolling radius the controller assumes")
+    brake_gain_nm_per_bar: float = field(12.0, gt=0, le=200, doc="estimated brake torque per bar (torque ceiling and bumpless entry)")
+    target_slip: float = field(-0.10, ge=-0.95, lt=0, doc="braking lambdaT in the paper's sign (negative)")
+    spin_target_slip: float = field(0.10, gt=0, le=0.95, doc="antispin lambdaT (positive)")
+
+
+@dataclass(frozen=True)
+class ActuatorModel:
+    model: Literal["integrator", "integrator_ramp", "integrator_lag"] = field(
+        "integrator_lag",
+        doc="Ga(s) = ga/s with the torque taken to step to Tbc (the paper's Eq. 10b), ga/s with the torque "
+        "ramping over the period, or ga/(s (tau s + 1))",
+    )
+    lag_ms: float = field(4.0, gt=0, le=100, doc="tau of the integrator_lag model (4 ms: a 40 Hz solenoid)")
+
+
+@dataclass(frozen=True)
+class ControllerConfig:
+    law: Literal["robust", "smc", "smc_minor_loop", "smc_boundary_layer", "rule_based", "none"] = "robust"
+    b3_hat: float = field(1.4, gt=0, doc="estimate of b3 = 1/Jw, 1/(kg m^2)")
+    ga_hat_nm_per_ms: float = field(20.0, gt=0, doc="estimated valve torque rate at full duty, N m/ms")
+    kv_dt: float | Literal["optimal"] = field("optimal", gt=0, doc="kv times dt; 'optimal' = (2 - beta)/beta (Eq. 15) at beta_range's upper end")
+    beta_range: tuple[float, float] = field((0.2, 1.2), gt=0, lt=2, doc="range of beta = b3 ga / (b3_hat ga_hat) the design must hold for")
+    smc_gain: float = field(25.0, gt=0, doc="k of the sliding-mode laws, 1/s")
+    boundary_layer: float = field(0.02, gt=0, le=1, doc="phi of the boundary-layer law (slip)")
+    actuator: ActuatorModel = field(default_factory=ActuatorModel)
+    measurement_delay: float = field(0.5, ge=0, le=2, doc="periods the slip measurement trails its sample (0.5: speed averaged over the last period); the minor loop aligns the modelled torque with it (not for the integrator model)")
+    wheel_edges_per_rev: int = field(96, ge=0, le=4000, doc="edges per turn the speed sensors time (48 teeth, both flanks); adds half an edge interval to measurement_delay (0: do not)")
+    supply_bar: float = field(0.0, ge=0, le=400, doc="pump pressure available to the inlet valves in antispin (0: none)")
+
+    def __post_init__(self) -> None:
+        lo, hi = self.beta_range
+        if not lo <= hi:
+            raise ValueError(f"beta_range: lower end {lo} above upper end {hi}")
+
+
+@dataclass(frozen=True)
+class ActivationConfig:
+    slip_fraction: float = field(0.7, gt=0, le=1.5, doc="control starts once |slip| exceeds this fraction of |target|")
+    wheel_decel_g: float = field(1.6, gt=0, le=20, doc="or once the wheel decelerates faster than this (braking)")
+    min_speed_mps: float = field(2.0, ge=0, le=20, doc="control ends below this vehicle speed")
+    antispin: bool = field(True, doc="allow antispin control when the pedal is off")
+
+
+@dataclass(frozen=True)
+class EstimatorConfig:
+    source: Literal["estimator", "drum"] = field("estimator", doc="vehicle speed from wheels + accelerometer, or the test cell's drum reference")
+    accel_lag_ms: float = field(5.3, ge=0, le=100, doc="accelerometer first-order lag to compensate")
+    correction_gain: float = field(0.02, gt=0, le=1, doc="share of the wheel-speed error corrected per cycle while a wheel is free rolling")
+    bias_gain: float = field(0.02, ge=0, le=1, doc="bias correction per cycle, (m/s^2) per (m/s) of wheel-speed error, while free rolling")
+    free_rolling_bar: float = field(2.0, ge=0, doc="a wheel with less caliper pressure is judged free rolling")
+
+
+@dataclass(frozen=True)
+class RuleBasedConfig:
+    """Classical apply/hold/release ABS (in the style of the Bosch phases)."""
+
+    decel_threshold_g: float = field(1.6, gt=0, doc="-a: wheel deceleration that ends the apply phase")
+    accel_threshold_g: float = field(1.0, gt=0, doc="+a: wheel acceleration that ends the release phase hold")
+    release_slip: float = field(0.15, gt=0, lt=1, doc="slip magnitude that starts the release")
+    reapply_duty: float = field(0.3, gt=0, le=1, doc="pulsed reapply duty")
+
+
+@dataclass(frozen=True)
+class SupervisorConfig:
+    max_wheel_accel_mps2: float = field(300.0, gt=0, doc="a wheel-speed step implying more than this (at the rim) is implausible")
+    max_wheel_spread: float = field(0.15, gt=0, le=1, doc="relative spread between the wheels allowed when not braking")
+    accel_range_g: float = field(2.0, gt=0, doc="|AccelX| above this is out of range")
+    accel_stuck_s: float = field(0.25, gt=0, doc="an unchanged accelerometer reading for this long while the wheels decelerate is stuck")
+    wheel_stuck_s: float = field(0.05, gt=0, doc="an unchanged wheel speed for this long while the other wheel or the accelerometer says it must change is stuck")
+    overrun_cycles: int = field(3, ge=1, doc="consecutive late cycles that are a loop overrun fault")
+    recovery: Literal["latched", "auto"] = field("latched", doc="FAULT clears only on restart / pedal release at standstill (latched) or after recovery_s of good input (auto)")
+    recovery_s: float = field(1.0, gt=0)
+
+
+@dataclass(frozen=True)
+class RealtimeConfig:
+    sched_fifo: bool = False
+    priority: int = field(50, ge=1, le=99)
+    cpu: int | None = field(None, ge=0)
+    gc: Literal["normal", "freeze", "disable"] = "freeze"
+    lock_memory: bool = False
+
+
+@dataclass(frozen=True)
+class AbsConfig:
+    period_ms: float = field(5.0, ge=1, le=100, doc="control period dt")
+    clock: Literal["wall", "sim"] = field("wall", doc="wall: monotonic clock, step on WHEEL_SPEEDS; sim: time from SIM_TIME, step at its arrival")
+    trigger: str = field("WHEEL_SPEEDS", doc="the cycle's sensor frame")
+    front: WheelParams = field(default_factory=WheelParams)
+    rear: WheelParams = field(default_factory=lambda: WheelParams(brake_gain_nm_per_bar=7.0))
+    controller: ControllerConfig = field(default_factory=ControllerConfig)
+    activation: ActivationConfig = field(default_factory=ActivationConfig)
+    estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
+    rule_based: RuleBasedConfig = field(default_factory=RuleBasedConfig)
+    supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
+    realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
+    bus: BusConfig = field(default_factory=BusConfig)
+    wire: WireConfig = field(default_factory=WireConfig)
+    dbc: str | None = None
+
+    def __post_init__(self) -> None:
+        dt = self.period_ms / 1000.0
+        kv_dt = self.kv_dt_value
+        lo, hi = self.controller.beta_range
+        # Eq. 13b: 0 < kv dt < 2 (2 - beta) / beta for every beta in the range; tightest at the top
+        bound = 2.0 * (2.0 - hi) / hi
+        if not 0 < kv_dt < bound:
+            raise ValueError(
+                f"controller: kv*dt = {kv_dt:.4g} is outside the stability bound of Eq. 13b for "
+                f"beta up to {hi:g}: 0 < kv*dt < {bound:.4g} (kv = {kv_dt / dt:.4g} 1/s at dt = {dt * 1000:g} ms)"
+            )
+
+    @property
+    def dt(self) -> float:
+        return self.period_ms / 1000.0
+
+    @property
+    def kv_dt_value(self) -> float:
+        """kv * dt, resolving 'optimal' by Eq. 15 at the top of the beta range."""
+        kv = self.controller.kv_dt
+        if kv == "optimal":
+            hi = self.controller.beta_range[1]
+            return (2.0 - hi) / hi
+        return float(kv)
+
+    @property
+    def kv(self) -> float:
+        return self.kv_dt_value / self.dt
+
+
+def default_abs_path() -> Path:
+    return data_dir("configs") / "abs_node.yaml"
+
+
+def load_abs(path: str | Path | None = None, overrides: dict[str, Any] | None = None, overrides_src: str = "") -> AbsConfig:
+    """Controller config from ``path`` (default configs/abs_node.yaml) with optional overrides."""
+    p = Path(path) if path is not None else default_abs_path()
+    raw = cfgmod.read_yaml(p) or {}
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{p}: (top level): expected a mapping")
+    base = cfgmod.build(AbsConfig, raw, str(p))
+    if not overrides:
+        return base
+    return cfgmod.build(AbsConfig, deep_merge(raw, overrides), f"{overrides_src or 'overrides'}: controller")
+
+
+__all__ = ["AbsConfig", "LAWS", "load_abs", "replace"]

@@ -1,0 +1,226 @@
+"""Slip control laws of Tan and Tomizuka (1990) and the baselines.
+
+Each law is a pure step on a small per-wheel state: measured slip, the
+reference speed, the torque ceiling and the sample period in; the valve
+command out, as a signed duty u in [-1, 1] (positive: the inlet (apply)
+valve is open for u of the period; negative: the outlet (release) valve for
+-u; zero: hold). Time is an argument, never read from a clock.
+
+Braking (Eqs. 10a, 10b):   Tbc(k) = -(x1(k)/b3_hat) w(k)
+                           w(k) = w(k-1) - [lam(k) - lam(k-1)]/dt - kv [lam(k) - lamT]
+Antispin (Eqs. 18a, 18b):  Tbc(k) = -[x2(k) / ((1 - lam(k)) b3_hat)] w(k), same w.
+
+Actuator prefilter (Eqs. 20, 21) for the configured actuator model:
+- integrator Ga = ga/s: the first difference u(k) = [Tbc(k) - Tbc(k-1)]/(ga_hat dt);
+- integrator with lag Ga = ga/(s (tau s + 1)): the same first difference
+  followed by the causal inverse of the lag's zero-order-hold model,
+  (1 - p z^-1)/(1 - p) with p = exp(-dt/tau).
+
+Saturation: the commanded torque stays within [0, Tb_max] (what the pedal,
+or the pump in antispin, can supply) and the duty within [-1, 1]; w is then
+recomputed from the torque really commanded (anti-windup), so the minor loop
+never integrates what the actuator could not do.
+
+Baselines on the same inputs and outputs: zeroth-order sliding mode, sliding
+mode with the minor loop, boundary-layer sliding mode (the paper's steps
+towards Eq. 10b) and a rule-based apply/hold/release ABS.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+from .config import AbsConfig
+
+BRAKE = 0
+SPIN = 1
+
+
+@dataclass
+class WheelControlState:
+    """State of one wheel's slip controller."""
+
+    active: bool = False
+    mode: int = BRAKE
+    w: float = 0.0  # the paper's w(k-1), 1/s
+    lam: float = 0.0  # lam(k-1)
+    tbc: float = 0.0  # commanded brake torque Tbc(k-1), N m
+    v_prev: float = 0.0  # the first-difference output before the lag prefilter (integrator_lag)
+    u: float = 0.0  # last valve command
+    avg_hist: list[float] = field(default_factory=list)  # model torque averaged over recent periods, newest first
+    phase: int = 0  # rule-based phase
+    omega_prev: float = 0.0  # rule-based: wheel speed of the last cycle
+
+
+def sat(x: float, lo: float, hi: float) -> float:
+    return lo if x < lo else hi if x > hi else x
+
+
+def slip_braking(x1: float, x2: float) -> float:
+    """lam = (x2 - x1)/x1 for x2 < x1 (braking), (x2 - x1)/x2 otherwise; in [-1, 1]."""
+    if x2 < x1:
+        return (x2 - x1) / x1 if x1 > 1e-6 else 0.0
+    return (x2 - x1) / x2 if x2 > 1e-6 else 0.0
+
+
+class SlipLaw:
+    """One of the paper's laws (robust, smc, smc_minor_loop, smc_boundary_layer)
+    with the actuator prefilter and the anti-windup of the configured model.
+
+    The controller keeps a model of the brake torque its valve commands
+    produce (``tb``: torque at the end of the last period; ``s``: solenoid
+    opening for the lag model). Per cycle:
+
+    1. w(k) from the law, with w(k-1) taken as the torque the model says
+       acted during the last period (``w_eff``): the commanded torque for the
+       ``integrator`` model (exactly Eq. 10b), the period's average for the
+       ``integrator_ramp`` and ``integrator_lag`` models, always after
+       saturation (anti-windup);
+    2. Tbc(k) = -(x/b3_hat) w(k) (Eq. 10a / 18a);
+    3. the duty that takes the model torque to Tbc(k) by the end of the period
+       (Eqs. 20-21: the first difference for the integrators, the exact
+       one-step inverse of the zero-order-hold lag model for integrator_lag),
+       saturated to [-1, 1];
+    4. the model advanced with that duty and clamped to [0, Tb_max]. The duty
+       is not recomputed from the clamp: a release that the model cannot
+       follow below zero torque still releases.
+    """
+
+    def __init__(self, cfg: AbsConfig) -> None:
+        c = cfg.controller
+        self.law = c.law
+        self.b3_hat = c.b3_hat
+        self.ga_hat = c.ga_hat_nm_per_ms * 1000.0  # N m/s
+        self.kv = cfg.kv
+        self.k = c.smc_gain
+        self.phi = c.boundary_layer
+        self.model = c.actuator.model
+        self.tau = c.actuator.lag_ms / 1000.0
+        dt = cfg.dt
+        self.p = math.exp(-dt / self.tau)
+        self.lag_end = self.tau * (1.0 - self.p)  # integral of the lag's response over a period, per unit step
+        self.lag_avg = self.tau * (1.0 - self.lag_end / dt)
+        self.d = c.measurement_delay
+        self.teeth = c.wheel_edges_per_rev
+
+    def gain_x(self, st: WheelControlState, x1: float, x2: float, lam: float) -> float:
+        """The factor x in Tbc = -(x / b3_hat) w: x1 braking, x2 / (1 - lam) antispin."""
+        if st.mode == SPIN:
+            return x2 / max(1e-3, 1.0 - lam)
+        return x1
+
+    def enter(self, st: WheelControlState, mode: int, lam: float, x: float, tb_now: float) -> None:
+        """Bumpless start: the torque model and w match the torque applied now."""
+        st.active = True
+        st.mode = mode
+        st.lam = lam
+        st.tbc = tb_now
+        st.avg_hist = [tb_now] * 4
+        st.w = -self.b3_hat * tb_now / max(x, 1e-3)
+        st.v_prev = 0.0  # solenoid opening of the lag model (passive valves: apply side open)
+        st.u = 0.0
+
+    def measurement_delay(self, omega: float, dt: float) -> float:
+        """Periods the slip measurement trails its sample: the configured base plus half
+        a tooth interval when the sensor's teeth count is known (capped at 3)."""
+        if self.model == "integrator":
+            return 0.0
+        d = self.d
+        if self.teeth > 0:
+            d += math.pi / (self.teeth * max(omega, 1e-3) * dt)
+        return min(d, 3.0)
+
+    def step(
+        self, st: WheelControlState, lam: float, lam_t: float, x: float, tb_max: float, dt: float, d: float = 0.0
+    ) -> float:
+        e = lam - lam_t
+        if self.law == "robust":
+            w = st.w - (lam - st.lam) / dt - self.kv * e
+        elif self.law == "smc":
+            w = -self.k * (1.0 if e > 0 else -1.0 if e < 0 else 0.0)
+        elif self.law == "smc_minor_loop":
+            w = st.w - (lam - st.lam) / dt - self.k * (1.0 if e > 0 else -1.0 if e < 0 else 0.0)
+        else:  # smc_boundary_layer
+            w = st.w - (lam - st.lam) / dt - self.k * sat(e / self.phi, -1.0, 1.0)
+        x = max(x, 1e-3)
+        tbc = -(x / self.b3_hat) * w
+        ga = self.ga_hat
+        tb0 = st.tbc
+        if self.model == "integrator_lag":
+            s0 = st.v_prev
+            need = (tbc - tb0) / ga - s0 * self.lag_end
+            u = sat(need / (dt - self.lag_end), -1.0, 1.0)
+            tb1 = tb0 + ga * (u * dt + (s0 - u) * self.lag_end)
+            avg = tb0 + ga * (0.5 * u * dt + (s0 - u) * self.lag_avg)
+            st.v_prev = u + (s0 - u) * self.p
+        else:
+            u = sat((tbc - tb0) / (ga * dt), -1.0, 1.0)
+            tb1 = tb0 + ga * dt * u
+            avg = tb1 if self.model == "integrator" else 0.5 * (tb0 + tb1)
+        tb1 = sat(tb1, 0.0, tb_max)
+        avg = sat(avg, 0.0, tb_max)
+        st.tbc = tb1
+        # anti-windup: w(k) as the torque that (by the model) acted between this slip
+        # measurement and the next, which trail the sampling instants by d periods
+        hist = st.avg_hist
+        hist.insert(0, avg)
+        del hist[4:]
+        m = int(d)
+        f = d - m
+        if m >= len(hist) - 1:
+            acted = hist[-1]
+        else:
+            acted = (1.0 - f) * hist[m] + f * hist[m + 1]
+        st.w = -(self.b3_hat / x) * acted
+        st.lam = lam
+        st.u = u
+        return u
+
+
+class RuleBasedAbs:
+    """Classical ABS phases from wheel deceleration and slip thresholds.
+
+    1 apply (valves passive) until the wheel decelerates beyond -a;
+    2 hold while the slip grows, until it exceeds the release slip;
+    3 release until the wheel stops decelerating (above -a);
+    4 hold until the wheel accelerates beyond +a or the slip has recovered;
+    5 pulsed reapply until -a again, then 2.
+    """
+
+    def __init__(self, cfg: AbsConfig) -> None:
+        r = cfg.rule_based
+        self.a_minus = r.decel_threshold_g * 9.80665
+        self.a_plus = r.accel_threshold_g * 9.80665
+        self.release_slip = r.release_slip
+        self.reapply = r.reapply_duty
+
+    def enter(self, st: WheelControlState, omega: float) -> None:
+        st.active = True
+        st.phase = 2
+        st.omega_prev = omega
+
+    def step(self, st: WheelControlState, lam: float, omega: float, radius: float, dt: float) -> float:
+        acc = (omega - st.omega_prev) * radius / dt
+        st.omega_prev = omega
+        slip = -lam
+        if st.phase == 2:
+            if slip > self.release_slip:
+                st.phase = 3
+        elif st.phase == 3:
+            if acc > -self.a_minus and slip < self.release_slip:
+                st.phase = 4
+        elif st.phase == 4:
+            if acc > self.a_plus or slip < 0.5 * self.release_slip:
+                st.phase = 5
+        elif st.phase == 5:
+            if acc < -self.a_minus or slip > self.release_slip:
+                st.phase = 2
+        u = {2: 0.0, 3: -1.0, 4: 0.0, 5: self.reapply}.get(st.phase, 0.0)
+        st.u = u
+        return u
+
+
+def duties(u: float) -> tuple[float, float]:
+    """Signed duty -> (apply, release) duties in 0..1."""
+    return (u, 0.0) if u >= 0.0 else (0.0, -u)

@@ -1,0 +1,283 @@
+"""The controller node's logic, without I/O: frames in, frames out.
+
+As in openpilot's car ports, parsing (the wire contract's ``Parser``), the
+estimate and control, and frame building are separate; ``step(now_ns)``
+returns the frames of the cycle instead of sending them, so the same code
+runs in real time, in lock-step and in replay. Time is always passed in.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+import can
+
+from abs_common.dbc import Contract, load_contract
+from abs_common.e2e import Profile2
+from abs_common.wire import OK, Encoder, Parser
+
+from .config import AbsConfig
+from .control import BRAKE, SPIN, RuleBasedAbs, SlipLaw, WheelControlState, duties, slip_braking
+from .estimator import EstimatorState, SpeedEstimator
+from .supervisor import Supervisor, SupervisorState
+
+G = 9.80665
+RX = ("WHEEL_SPEEDS", "VEHICLE_MOTION", "BRAKE_STATUS")
+TX_STATUS = "ABS_STATUS"
+TX_DIAG = ("ABS_DIAG", "ABS_TIMING")
+TX_CMD = "VALVE_CMD"
+SUFFIX = ("_F", "_R")
+CONTROLLER_TYPE = {
+    "robust": 0,
+    "smc": 1,
+    "smc_minor_loop": 2,
+    "smc_boundary_layer": 3,
+    "rule_based": 4,
+    "none": 5,
+}
+
+
+@dataclass
+class Timing:
+    """Deadline statistics the process loop reports into ABS_TIMING."""
+
+    cycles: int = 0
+    late_cycles: int = 0
+    worst_lateness_us: float = 0.0
+    max_cycle_us: float = 0.0
+    last_late: bool = False
+
+    def record(self, compute_us: float, lateness_us: float) -> None:
+        self.cycles += 1
+        self.max_cycle_us = max(self.max_cycle_us, compute_us)
+        self.last_late = lateness_us > 0
+        if lateness_us > 0:
+            self.late_cycles += 1
+            self.worst_lateness_us = max(self.worst_lateness_us, lateness_us)
+
+
+@dataclass
+class CycleView:
+    """What the controller saw and did in the last cycle (for status, logs and tests)."""
+
+    v_est: float = 0.0
+    slip: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    u: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    active: list[bool] = field(default_factory=lambda: [False, False])
+    passive: bool = True
+
+
+class AbsNode:
+    """Estimator, slip controllers and supervisor behind the wire contract."""
+
+    def __init__(self, cfg: AbsConfig, contract: Contract | None = None, e2e: Profile2 | None = None) -> None:
+        self.cfg = cfg
+        self.contract = contract or load_contract(cfg.dbc)
+        self.e2e = e2e or Profile2(cfg.wire.e2e_backend)
+        rx = list(RX) + (["SIM_TIME"] if cfg.clock == "sim" else [])
+        cycles = {n: self.contract.message(n).effective_cycle_ms(cfg.period_ms) for n in rx}
+        w = cfg.wire
+        self.parser = Parser(
+            self.contract,
+            rx,
+            timeout_cycles=w.timeout_cycles,
+            cycle_ms=cycles,
+            max_fail=w.max_fail,
+            max_delta_counter=w.max_delta_counter,
+            e2e=self.e2e,
+        )
+        self.encoder = Encoder(self.contract, [TX_STATUS, *TX_DIAG, TX_CMD], self.e2e)
+        self.trigger_id = self.contract.message(cfg.trigger).frame_id
+        self.sim_time_id = self.contract.message("SIM_TIME").frame_id
+        self.diag_every = self.contract.message("ABS_DIAG").every_n_periods(cfg.period_ms)
+        self.law = SlipLaw(cfg)
+        self.rule = RuleBasedAbs(cfg)
+        self.estimator = SpeedEstimator(cfg)
+        self.supervisor = Supervisor(cfg)
+        self.wheels = (cfg.front, cfg.rear)
+        self.reset()
+
+    def reset(self) -> None:
+        self.est = EstimatorState()
+        self.sup = SupervisorState()
+        self.ctl = [WheelControlState(), WheelControlState()]
+        self.view = CycleView()
+        self.timing = Timing()
+        self.cycle = 0
+        self.last_trigger_updates = 0
+        self.sim_now_ns: int | None = None
+
+    # -- input -------------------------------------------------------------
+    def feed(self, msg: can.Message, now_ns: int) -> bool:
+        """Check and store one received frame. True when a control step is due:
+        the trigger frame arrived (wall clock) or the cycle's SIM_TIME did (sim clock)."""
+        result = self.parser.feed(msg, now_ns)
+        if msg.arbitration_id == self.sim_time_id and self.cfg.clock == "sim":
+            if result == OK:
+                self.sim_now_ns = int(self.parser.values("SIM_TIME")["SimTimeUs"]) * 1000
+                return True
+            return False
+        return self.cfg.clock == "wall" and msg.arbitration_id == self.trigger_id and not msg.is_error_frame
+
+    # -- one control cycle ---------------------------------------------------
+    def step(self, now_ns: int) -> list[can.Message]:
+        """Run one control cycle at ``now_ns`` and return its frames (VALVE_CMD last)."""
+        cfg = self.cfg
+        dt = cfg.dt
+        p = self.parser
+        trig = p.state(cfg.trigger)
+        fresh = trig.updates != self.last_trigger_updates
+        self.last_trigger_updates = trig.updates
+        ws, vm, bs = p.values("WHEEL_SPEEDS"), p.values("VEHICLE_MOTION"), p.values("BRAKE_STATUS")
+        view = self.view
+        ctl = self.ctl
+        sup = self.sup
+        braking = (ctl[0].active or (bool(bs) and bs.get("CaliperPressure_F", 0.0) > 2.0),
+                   ctl[1].active or (bool(bs) and bs.get("CaliperPressure_R", 0.0) > 2.0))
+        released = (ctl[0].active and ctl[0].u < -0.5, ctl[1].active and ctl[1].u < -0.5)
+        self.supervisor.check(sup, p, now_ns, fresh, view.v_est, braking, released, self.timing.last_late, dt)
+        if sup.state in ("INIT", "FAULT") or not (ws and vm and bs):
+            for c in ctl:
+                c.active = False
+            view.active = [False, False]
+            view.u = [0.0, 0.0]
+            view.passive = True
+            return self._frames(ws)
+        omega = (ws["WheelSpeed_F"], ws["WheelSpeed_R"])
+        radii = (self.wheels[0].radius_m, self.wheels[1].radius_m)
+        rim = (omega[0] * radii[0], omega[1] * radii[1])
+        pedal = bool(bs["PedalSwitch"])
+        pressure = (bs["CaliperPressure_F"], bs["CaliperPressure_R"])
+        if fresh:
+            if cfg.estimator.source == "drum":
+                view.v_est = vm["DrumSpeed"]
+                self.est.v = view.v_est
+                self.est.confidence = 100.0
+            else:
+                view.v_est = self.estimator.update(
+                    self.est, rim, vm["AccelX"] * G, pressure, (ctl[0].active, ctl[1].active), pedal, dt
+                )
+        v = view.v_est
+        act = cfg.activation
+        pmc = bs["MasterCylPressure"]
+        for i in range(2):
+            c = ctl[i]
+            wp = self.wheels[i]
+            x1 = v / radii[i]
+            x2 = omega[i]
+            lam = slip_braking(x1, x2)
+            view.slip[i] = lam
+            if cfg.controller.law == "none":
+                view.u[i] = 0.0
+                continue
+            if not fresh:  # no new sample: hold what the valves do (or stay passive)
+                view.u[i] = 0.0
+                continue
+            if c.active:
+                if c.mode == BRAKE and (not pedal or v < act.min_speed_mps):
+                    c.active = False
+                elif c.mode == SPIN and (pedal or lam < 0.2 * wp.spin_target_slip and c.tbc <= 0.0):
+                    c.active = False
+            if not c.active:
+                if pedal and v > act.min_speed_mps:
+                    wheel_acc = (rim[i] - c.omega_prev * radii[i]) / dt if c.omega_prev else 0.0
+                    if lam <= act.slip_fraction * wp.target_slip or wheel_acc < -act.wheel_decel_g * G:
+                        self._enter(c, BRAKE, lam, x1, x2, wp.brake_gain_nm_per_bar * pressure[i], omega[i])
+                elif not pedal and act.antispin and cfg.controller.supply_bar > 0 and v >= 0.0:
+                    if lam >= act.slip_fraction * wp.spin_target_slip:
+                        self._enter(c, SPIN, lam, x1, x2, 0.0, omega[i])
+            if c.active:
+                if cfg.controller.law == "rule_based":
+                    u = self.rule.step(c, lam, omega[i], radii[i], dt)
+                else:
+                    if c.mode == BRAKE:
+                        tb_max = wp.brake_gain_nm_per_bar * pmc
+                        target = wp.target_slip
+                    else:
+                        tb_max = wp.brake_gain_nm_per_bar * cfg.controller.supply_bar
+                        target = wp.spin_target_slip
+                    x = self.law.gain_x(c, x1, x2, lam)
+                    u = self.law.step(c, lam, target, x, tb_max, dt, self.law.measurement_delay(omega[i], dt))
+                view.u[i] = u
+            else:
+                view.u[i] = 0.0
+            c.omega_prev = omega[i]
+        view.active = [ctl[0].active, ctl[1].active]
+        view.passive = not (view.active[0] or view.active[1])
+        if sup.state != "FAULT":
+            sup.state = "ACTIVE" if not view.passive else "READY"
+        return self._frames(ws)
+
+    def _enter(self, c: WheelControlState, mode: int, lam: float, x1: float, x2: float, tb_now: float, omega: float) -> None:
+        if self.cfg.controller.law == "rule_based":
+            self.rule.enter(c, omega)
+            c.mode = mode
+        else:
+            x = x1 if mode == BRAKE else x2 / max(1e-3, 1.0 - lam)
+            self.law.enter(c, mode, lam, x, tb_now)
+
+    # -- output --------------------------------------------------------------
+    def _frames(self, ws: dict[str, float]) -> list[can.Message]:
+        cfg = self.cfg
+        view = self.view
+        sup = self.sup
+        enc = self.encoder
+        fault = sup.fault if sup.state == "FAULT" else "NONE"
+        out = [
+            enc.encode(
+                TX_STATUS,
+                {
+                    "State": sup.state,
+                    "Active_F": int(view.active[0]),
+                    "Active_R": int(view.active[1]),
+                    "FaultCode": fault,
+                    "VehSpeedEst": view.v_est,
+                    "Slip_F": view.slip[0],
+                    "Slip_R": view.slip[1],
+                },
+            )
+        ]
+        if self.cycle % self.diag_every == 0:
+            tm = self.timing
+            out.append(
+                enc.encode(
+                    "ABS_DIAG",
+                    {
+                        "SpeedSource": 1 if cfg.estimator.source == "drum" else 0,
+                        "ControllerType": CONTROLLER_TYPE[cfg.controller.law],
+                        "TargetSlip_F": cfg.front.target_slip if not self.ctl[0].mode == SPIN else cfg.front.spin_target_slip,
+                        "TargetSlip_R": cfg.rear.target_slip if not self.ctl[1].mode == SPIN else cfg.rear.spin_target_slip,
+                        "EstConfidence": self.est.confidence,
+                        "FaultWheel": sup.fault_wheel if sup.state == "FAULT" else 0,
+                        "RejectedFrames": min(8191, self.parser.rejected()),
+                    },
+                )
+            )
+            out.append(
+                enc.encode(
+                    "ABS_TIMING",
+                    {
+                        "LateCycles": min(65535, tm.late_cycles),
+                        "WorstLateness": min(65535.0, tm.worst_lateness_us),
+                        "MaxCycleTime": min(65535.0, tm.max_cycle_us),
+                    },
+                )
+            )
+        out.append(self.command_frame(ws))
+        self.cycle += 1
+        return out
+
+    def command_frame(self, ws: dict[str, float] | None, passive: bool = False) -> can.Message:
+        view = self.view
+        sig: dict[str, float] = {"TriggerCounter": int((ws or {}).get("AliveCounter", 0))}
+        for i, sfx in enumerate(SUFFIX):
+            active = view.active[i] and not passive and self.sup.state != "FAULT"
+            a, r = duties(view.u[i]) if active else (0.0, 0.0)
+            sig["Mode" + sfx] = 1 if active else 0
+            sig["ApplyDuty" + sfx] = a * 100.0
+            sig["ReleaseDuty" + sfx] = r * 100.0
+        return self.encoder.encode(TX_CMD, sig)
+
+    def passive_command(self) -> can.Message:
+        """The de-energise command (shutdown, fault): base braking."""
+        return self.command_frame(self.parser.values("WHEEL_SPEEDS"), passive=True)

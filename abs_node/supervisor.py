@@ -1,0 +1,200 @@
+"""Fail-safe supervisor: message validity, plausibility, latched FAULT.
+
+States (the DBC's ABS_STATUS.State): INIT until every needed input has been
+valid once; READY while inputs are valid and no wheel is controlled; ACTIVE
+while a wheel is under slip control; FAULT, latched, with a fault code: the
+valves are commanded PASSIVE (de-energised: plain base braking).
+
+Checks, every control cycle:
+- per message (wire contract): timeout, CRC, alive counter, DLC. The code
+  names the cause: the last rejection reason while a message is invalid
+  (E2E_CRC, E2E_COUNTER, WRONG_DLC), else the timeout code of the message;
+- sensor self-diagnosis bits (WheelQual, AccelQual);
+- plausibility: a wheel-speed step beyond physical acceleration; a wheel far
+  from the other while neither is braked; a wheel that stays near zero while
+  the vehicle moves and its brake is released; the accelerometer out of range
+  or stuck (bit-identical while the wheels say the speed changes);
+- loop overrun: several consecutive late cycles (reported by the loop).
+
+Every check acts on the cycle it sees the problem in, and message timeouts
+trip after ``timeout_cycles`` cycle times, so each fault reaches the passive
+command within three control periods.
+
+Recovery: with ``recovery: latched`` (default) FAULT holds until the node is
+restarted, or until the vehicle is at standstill with the pedal released and
+every input has been good for ``recovery_s``: then the node returns to READY.
+With ``recovery: auto`` the standstill condition is dropped (inputs good and
+the pedal released for ``recovery_s``).
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+
+from abs_common.wire import Parser
+
+from .config import AbsConfig
+
+G = 9.80665
+
+
+@dataclass
+class SupervisorState:
+    state: str = "INIT"
+    fault: str = "NONE"
+    fault_wheel: int = 0  # 0 none, 1 front, 2 rear, 3 both
+    fault_time_ns: int | None = None
+    good_since_ns: int | None = None
+    late_streak: int = 0
+    accel_last: float | None = None
+    accel_same_since_ns: int | None = None
+    accel_v_at_same: float = 0.0
+    wheel_last: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    wheel_seen: bool = False
+    mismatch_cycles: int = 0
+    low_wheel_s: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    faults_seen: dict[str, int] = field(default_factory=dict)
+
+
+REQUIRED = ("WHEEL_SPEEDS", "VEHICLE_MOTION", "BRAKE_STATUS")
+TIMEOUT_CODE = {
+    "WHEEL_SPEEDS": "WHEEL_SPEED_TIMEOUT",
+    "VEHICLE_MOTION": "MOTION_TIMEOUT",
+    "BRAKE_STATUS": "BRAKE_STATUS_TIMEOUT",
+    "SIM_TIME": "SIM_CLOCK_TIMEOUT",
+}
+REJECT_CODE = {"CRC": "E2E_CRC", "counter": "E2E_COUNTER", "DLC": "WRONG_DLC"}
+
+
+class Supervisor:
+    def __init__(self, cfg: AbsConfig, required: tuple[str, ...] = REQUIRED) -> None:
+        self.cfg = cfg
+        s = cfg.supervisor
+        self.max_acc = s.max_wheel_accel_mps2
+        self.spread = s.max_wheel_spread
+        self.acc_range = s.accel_range_g
+        self.accel_stuck_ns = int(s.accel_stuck_s * 1e9)
+        self.overrun = s.overrun_cycles
+        self.recovery = s.recovery
+        self.recovery_ns = int(s.recovery_s * 1e9)
+        self.required = required
+        self.radii = (cfg.front.radius_m, cfg.rear.radius_m)
+
+    def trip(self, st: SupervisorState, code: str, now_ns: int, wheel: int = 0) -> None:
+        if st.state != "FAULT":
+            st.state = "FAULT"
+            st.fault = code
+            st.fault_wheel = wheel
+            st.fault_time_ns = now_ns
+            st.good_since_ns = None
+        st.faults_seen[code] = st.faults_seen.get(code, 0) + 1
+
+    def message_fault(self, parser: Parser, now_ns: int) -> str | None:
+        for name in self.required:
+            if not parser.valid(name, now_ns):
+                rs = parser.state(name)
+                if rs.last_ok_ns is None and rs.last_rx_ns is None:
+                    continue  # never seen: the INIT state covers it
+                if rs.last_error and (rs.last_rx_ns or 0) >= (rs.last_ok_ns or 0):
+                    for key, code in REJECT_CODE.items():
+                        if rs.last_error.startswith(key):
+                            return code
+                return TIMEOUT_CODE.get(name, "WHEEL_SPEED_TIMEOUT")
+        return None
+
+    def all_seen(self, parser: Parser) -> bool:
+        return all(parser.state(n).last_ok_ns is not None for n in self.required)
+
+    def check(
+        self,
+        st: SupervisorState,
+        parser: Parser,
+        now_ns: int,
+        fresh: bool,
+        v_est: float,
+        braking: tuple[bool, bool],
+        released: tuple[bool, bool],
+        late: bool,
+        dt: float,
+    ) -> None:
+        """Run the checks of one cycle; trips FAULT or recovers per the rules."""
+        if late:
+            st.late_streak += 1
+            if st.late_streak >= self.overrun:
+                self.trip(st, "LOOP_OVERRUN", now_ns)
+        else:
+            st.late_streak = 0
+        if st.state == "INIT":
+            if not self.all_seen(parser):
+                return
+            st.state = "READY"
+        code = self.message_fault(parser, now_ns)
+        if code is not None:
+            self.trip(st, code, now_ns, 3 if code.startswith("WHEEL") or code.startswith("E2E") else 0)
+        ws = parser.values("WHEEL_SPEEDS")
+        vm = parser.values("VEHICLE_MOTION")
+        if code is None and ws and vm:
+            self._plausibility(st, ws, vm, now_ns, fresh, v_est, braking, released, dt)
+        if st.state == "FAULT":
+            self._recover(st, parser, now_ns, v_est, code is None)
+
+    def _plausibility(self, st, ws, vm, now_ns, fresh, v_est, braking, released, dt) -> None:  # noqa: ANN001
+        if ws.get("WheelQual_F") or ws.get("WheelQual_R"):
+            wheel = (1 if ws.get("WheelQual_F") else 0) | (2 if ws.get("WheelQual_R") else 0)
+            self.trip(st, "WHEEL_SPEED_QUALITY", now_ns, wheel)
+        if vm.get("AccelQual"):
+            self.trip(st, "ACCEL_QUALITY", now_ns)
+        omega = (ws["WheelSpeed_F"], ws["WheelSpeed_R"])
+        rim = (omega[0] * self.radii[0], omega[1] * self.radii[1])
+        if fresh:
+            if st.wheel_seen:
+                for i in range(2):
+                    step = abs(rim[i] - st.wheel_last[i]) / dt
+                    if step > self.max_acc:
+                        self.trip(st, "WHEEL_SPEED_IMPLAUSIBLE", now_ns, i + 1)
+            st.wheel_last = [rim[0], rim[1]]
+            st.wheel_seen = True
+        if not braking[0] and not braking[1]:
+            hi = max(rim)
+            if hi > 3.0 and (hi - min(rim)) > self.spread * hi:
+                st.mismatch_cycles += 1
+                if st.mismatch_cycles >= 3:
+                    self.trip(st, "WHEEL_MISMATCH", now_ns, 1 if rim[0] < rim[1] else 2)
+            else:
+                st.mismatch_cycles = 0
+        for i in range(2):
+            if released[i] and v_est > 3.0 and rim[i] < 0.05 * v_est:
+                st.low_wheel_s[i] += dt
+                if st.low_wheel_s[i] > 0.3:
+                    self.trip(st, "WHEEL_SPEED_IMPLAUSIBLE", now_ns, i + 1)
+            else:
+                st.low_wheel_s[i] = 0.0
+        a = vm["AccelX"]
+        if abs(a) > self.acc_range:
+            self.trip(st, "ACCEL_OUT_OF_RANGE", now_ns)
+        if st.accel_last is None or a != st.accel_last:
+            st.accel_last = a
+            st.accel_same_since_ns = now_ns
+            st.accel_v_at_same = max(rim)
+        elif st.accel_same_since_ns is not None and now_ns - st.accel_same_since_ns >= self.accel_stuck_ns:
+            span = (now_ns - st.accel_same_since_ns) / 1e9
+            implied = (max(rim) - st.accel_v_at_same) / span / G
+            if abs(implied - a) > 0.1:
+                self.trip(st, "ACCEL_STUCK", now_ns)
+
+    def _recover(self, st: SupervisorState, parser: Parser, now_ns: int, v_est: float, inputs_ok: bool) -> None:
+        bs = parser.values("BRAKE_STATUS")
+        ws = parser.values("WHEEL_SPEEDS")
+        pedal_off = bool(bs) and not bs.get("PedalSwitch")
+        standstill = bool(ws) and ws["WheelSpeed_F"] < 0.5 and ws["WheelSpeed_R"] < 0.5
+        cond = inputs_ok and pedal_off and (standstill or self.recovery == "auto")
+        if not cond:
+            st.good_since_ns = None
+            return
+        if st.good_since_ns is None:
+            st.good_since_ns = now_ns
+        elif now_ns - st.good_since_ns >= self.recovery_ns:
+            st.state = "READY"
+            st.fault = "NONE"
+            st.fault_wheel = 0
+            st.good_since_ns = None

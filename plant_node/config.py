@@ -1,0 +1,273 @@
+"""Typed configuration of the test cell emulator and of test scenarios."""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+from pathlib import Path
+from typing import Any, Literal
+
+from abs_common import config as cfgmod
+from abs_common.config import ConfigError, deep_merge, field
+from abs_common.dbc import data_dir
+from abs_common.netcfg import BusConfig, WireConfig
+
+from .tyre import PRESETS, Surface
+
+MPH = 0.44704  # m/s
+
+
+@dataclass(frozen=True)
+class SurfaceSpec:
+    """An inline mu-slip curve."""
+
+    model: Literal["burckhardt", "magic_formula"]
+    params: tuple[float, ...] = field(doc="burckhardt: [c1, c2, c3]; magic_formula: [B, C, D, E]")
+    name: str = "custom"
+
+    def __post_init__(self) -> None:
+        n = 3 if self.model == "burckhardt" else 4
+        if len(self.params) != n:
+            raise ValueError(f"params: {self.model} takes {n} numbers, got {len(self.params)}")
+
+
+SurfaceRef = str | SurfaceSpec
+
+
+def resolve_surface(ref: SurfaceRef) -> Surface:
+    if isinstance(ref, SurfaceSpec):
+        p = tuple(ref.params) + (0.0,) * (4 - len(ref.params))
+        return Surface(ref.name, ref.model, p)  # type: ignore[arg-type]
+    try:
+        return PRESETS[ref]
+    except KeyError:
+        raise ValueError(f"unknown surface {ref!r} (presets: {', '.join(PRESETS)})") from None
+
+
+@dataclass(frozen=True)
+class DrumConfig:
+    inertia_kgm2: float = field(270.0, gt=0, doc="drum-set inertia; 270 kg m^2 at 0.6 m is 750 kg, half a 1500 kg car")
+    radius_m: float = field(0.6, gt=0, le=5)
+    drag_constant_n: float = field(0.0, ge=0, doc="bearing drag at the drum surface")
+    drag_quadratic_n_per_mps2: float = field(0.0, ge=0, doc="windage drag coefficient, N per (m/s)^2")
+    spin_up_s: float = field(0.1, ge=0, doc="time the dynamometer holds the initial speed before it lets the drum coast")
+
+    @property
+    def equivalent_mass_kg(self) -> float:
+        return self.inertia_kgm2 / self.radius_m**2
+
+
+@dataclass(frozen=True)
+class WheelConfig:
+    normal_load_n: float = field(4400.0, gt=0, le=50000, doc="force pressing the wheel on the drum")
+    radius_m: float = field(0.30, gt=0.05, le=1.0, doc="rolling radius Rw")
+    inertia_kgm2: float = field(0.714, gt=0, le=20, doc="wheel inertia Jw (b3 = 1/Jw = 1.4 as the paper's b3_hat)")
+    viscous_nms: float = field(0.2, ge=0, doc="viscous friction, N m per rad/s")
+    brake_gain_nm_per_bar: float = field(12.0, gt=0, le=200, doc="brake torque per caliper pressure")
+    surface: SurfaceRef = field("dry_drum", doc="preset name or {model, params}")
+
+    def __post_init__(self) -> None:
+        try:
+            resolve_surface(self.surface)
+        except ValueError as exc:
+            raise ValueError(f"surface: {exc}") from None
+
+
+@dataclass(frozen=True)
+class HydraulicsConfig:
+    reservoir_bar: float = field(0.0, ge=0, le=10)
+    master_max_bar: float = field(120.0, gt=0, le=400, doc="master-cylinder pressure with the pedal fully applied")
+    apply_coeff: float = field(200.0, gt=0, doc="inlet orifice, bar/s per sqrt(bar) of pressure difference")
+    release_coeff: float = field(150.0, gt=0, doc="outlet orifice, bar/s per sqrt(bar)")
+    check_valve_coeff: float = field(300.0, ge=0, doc="inlet check valve back to the master cylinder, bar/s per sqrt(bar)")
+    laminar_bar: float = field(0.5, gt=0, le=10, doc="pressure difference below which orifice flow turns laminar (linear)")
+    valve_bandwidth_hz: float = field(40.0, gt=1, lt=50, doc="solenoid first-order lag bandwidth (the paper: under 50 Hz)")
+    pwm_frequency_hz: float = field(200.0, gt=1, le=20000)
+    failsafe_cycles: int = field(3, ge=1, le=1000, doc="control periods without a valid command before the valves de-energise")
+
+
+@dataclass(frozen=True)
+class WheelSpeedSensorConfig:
+    teeth: int = field(48, ge=4, le=1000)
+    edges_per_tooth: int = field(2, ge=1, le=2, doc="edges timed per tooth: 2 = both flanks (zero crossings of a passive sensor, both poles of an active one)")
+    tooth_error_rms: float = field(0.002, ge=0, le=0.1, doc="relative RMS error of the tooth pitch")
+    jitter_us: float = field(2.0, ge=0, le=1000, doc="RMS timing jitter of an edge")
+
+
+@dataclass(frozen=True)
+class AccelSensorConfig:
+    noise_g_rms: float = field(0.005, ge=0, le=1)
+    bias_g: float = field(0.0, ge=-1, le=1)
+    resolution_g: float = field(0.001, ge=0, le=0.1)
+    bandwidth_hz: float = field(30.0, gt=0, le=1000)
+    range_g: float = field(3.0, gt=0, le=3.2767)
+
+
+@dataclass(frozen=True)
+class SensorsConfig:
+    wheel_speed: WheelSpeedSensorConfig = field(default_factory=WheelSpeedSensorConfig)
+    accel: AccelSensorConfig = field(default_factory=AccelSensorConfig)
+    drum_noise_mps_rms: float = field(0.002, ge=0, le=1)
+    pressure_noise_bar_rms: float = field(0.05, ge=0, le=10)
+
+
+@dataclass(frozen=True)
+class TimingConfig:
+    lockstep_wait_ms: float = field(2000.0, gt=0, le=600000, doc="lock-step: how long to wait for the controller's command of a cycle (wall time)")
+    command_latency_ms: float = field(0.0, ge=0, le=100, doc="lock-step: simulated delay from the cycle's sensor frame to the command taking effect")
+
+
+@dataclass(frozen=True)
+class PlantConfig:
+    drum: DrumConfig = field(default_factory=DrumConfig)
+    front: WheelConfig = field(default_factory=WheelConfig)
+    rear: WheelConfig = field(
+        default_factory=lambda: WheelConfig(normal_load_n=2900.0, brake_gain_nm_per_bar=7.0)
+    )
+    hydraulics: HydraulicsConfig = field(default_factory=HydraulicsConfig)
+    sensors: SensorsConfig = field(default_factory=SensorsConfig)
+    substep_ms: float = field(0.1, gt=0, le=0.1, doc="fixed integration sub-step (0.1 ms or finer)")
+    bus: BusConfig = field(default_factory=BusConfig)
+    wire: WireConfig = field(default_factory=WireConfig)
+    timing: TimingConfig = field(default_factory=TimingConfig)
+    dbc: str | None = field(None, doc="DBC path; default: the project's dbc/abs_testcell.dbc")
+
+
+# ---------------------------------------------------------------- scenarios
+
+
+@dataclass(frozen=True)
+class PedalConfig:
+    apply_at_s: float = field(0.3, ge=0, doc="time the operator starts to press the pedal")
+    ramp_s: float = field(0.05, ge=0, le=10, doc="time from the first touch to the full pedal")
+    pressure_bar: float | None = field(None, gt=0, le=400, doc="full-pedal master pressure; default hydraulics.master_max_bar")
+    release_at_s: float | None = field(None, ge=0)
+    release_ramp_s: float = field(0.1, ge=0, le=10)
+
+
+@dataclass(frozen=True)
+class SurfaceChange:
+    at_s: float | None = field(None, ge=0, doc="time of the change")
+    at_m: float | None = field(None, ge=0, doc="or: drum distance of the change")
+    front: SurfaceRef | None = None
+    rear: SurfaceRef | None = None
+
+    def __post_init__(self) -> None:
+        if (self.at_s is None) == (self.at_m is None):
+            raise ValueError("give exactly one of at_s and at_m")
+        if self.front is None and self.rear is None:
+            raise ValueError("name a new surface for front, rear or both")
+        for ref in (self.front, self.rear):
+            if ref is not None:
+                resolve_surface(ref)
+
+
+@dataclass(frozen=True)
+class DriveTorque:
+    wheel: Literal["front", "rear"]
+    torque_nm: float = field(ge=-5000, le=5000)
+    at_s: float = field(0.0, ge=0)
+    ramp_s: float = field(0.05, ge=0)
+    until_s: float | None = field(None, ge=0)
+
+
+FAULT_KINDS = (
+    "wheel_dropout",
+    "wheel_stuck",
+    "wheel_spike",
+    "wheel_quality",
+    "accel_stuck",
+    "accel_bias_jump",
+    "accel_quality",
+    "frames_stopped",
+    "crc_corrupt",
+    "counter_frozen",
+    "counter_jump",
+    "wrong_dlc",
+    "command_loss",
+)
+
+
+@dataclass(frozen=True)
+class FaultConfig:
+    kind: Literal[
+        "wheel_dropout",
+        "wheel_stuck",
+        "wheel_spike",
+        "wheel_quality",
+        "accel_stuck",
+        "accel_bias_jump",
+        "accel_quality",
+        "frames_stopped",
+        "crc_corrupt",
+        "counter_frozen",
+        "counter_jump",
+        "wrong_dlc",
+        "command_loss",
+    ]
+    at_s: float = field(ge=0)
+    duration_s: float | None = field(None, gt=0, doc="default: until the end of the run")
+    wheel: Literal["front", "rear"] = "front"
+    message: str = field("WHEEL_SPEEDS", doc="frame the wire faults apply to ('sensors' = all sensor frames)")
+    value: float = field(0.0, doc="spike size in rad/s, bias jump in g")
+
+    def active(self, t: float) -> bool:
+        return t >= self.at_s and (self.duration_s is None or t < self.at_s + self.duration_s)
+
+
+@dataclass(frozen=True)
+class Scenario:
+    description: str = ""
+    period_ms: float = field(5.0, ge=1, le=100, doc="control period, the cycle of the 5 ms frames")
+    duration_s: float = field(8.0, gt=0, le=3600, doc="longest run")
+    end: Literal["standstill", "duration"] = "standstill"
+    initial_speed_mps: float = field(40 * MPH, ge=0, le=60)
+    seed: int = field(1, ge=0)
+    pedal: PedalConfig = field(default_factory=PedalConfig)
+    surfaces: dict[str, SurfaceRef] = field(default_factory=dict, doc="front/rear surfaces (override the plant config)")
+    surface_changes: tuple[SurfaceChange, ...] = ()
+    drive: tuple[DriveTorque, ...] = ()
+    faults: tuple[FaultConfig, ...] = ()
+    plant: dict[str, Any] = field(default_factory=dict, doc="overrides of the plant config")
+    controller: dict[str, Any] = field(default_factory=dict, doc="overrides of the controller config")
+
+    def __post_init__(self) -> None:
+        for k, v in self.surfaces.items():
+            if k not in ("front", "rear"):
+                raise ValueError(f"surfaces: unknown wheel {k!r} (front, rear)")
+            resolve_surface(v)
+
+
+def default_plant_path() -> Path:
+    return data_dir("configs") / "plant.yaml"
+
+
+def scenarios_dir() -> Path:
+    return data_dir("configs") / "scenarios"
+
+
+def find_scenario(name_or_path: str) -> Path:
+    """A scenario by path, or by name in configs/scenarios/ (with or without .yaml)."""
+    p = Path(name_or_path)
+    if p.exists():
+        return p
+    for cand in (scenarios_dir() / name_or_path, scenarios_dir() / f"{name_or_path}.yaml"):
+        if cand.exists():
+            return cand
+    names = ", ".join(sorted(x.stem for x in scenarios_dir().glob("*.yaml")))
+    raise ConfigError(f"{name_or_path}: no such scenario file (known: {names})")
+
+
+def load_plant(path: str | Path | None = None, scenario: Scenario | None = None, scenario_src: str = "") -> PlantConfig:
+    """Plant config from ``path`` (default configs/plant.yaml), with a scenario's overrides."""
+    p = Path(path) if path is not None else default_plant_path()
+    raw = cfgmod.read_yaml(p) or {}
+    base = cfgmod.build(PlantConfig, raw, str(p))
+    if scenario is None or not scenario.plant:
+        return base
+    merged = deep_merge(raw if isinstance(raw, dict) else {}, scenario.plant)
+    return cfgmod.build(PlantConfig, merged, f"{scenario_src or 'scenario'}: plant")
+
+
+def load_scenario(name_or_path: str | Path) -> tuple[Scenario, Path]:
+    path = find_scenario(str(name_or_path))
+    return cfgmod.load(Scenario, path), path

@@ -1,0 +1,323 @@
+"""The physics core: a pure step function over flat float arrays.
+
+``advance(S, Q, C, pitch, n, h)`` integrates the test cell for ``n`` fixed
+sub-steps of ``h`` seconds: the master cylinder (pedal profile), per wheel
+the PWM-driven inlet and outlet solenoid valves with their first-order lag,
+orifice flow into and out of the caliper, the brake torque, the tyre-drum
+friction, the wheel and the drum, and the teeth of the speed-sensor wheels
+passing their pick-ups. No I/O, no clock, no randomness: the same arrays in
+give the same arrays out.
+
+Integration: the valves and pressures are explicit (their time constants are
+milliseconds, the sub-step at most 0.1 ms); the drum and the two wheels are
+advanced together by a linearly implicit Euler step, with the stabilising
+part of the tyre force Jacobian taken implicitly, so the stiff slip dynamics
+at low speed neither chatter nor blow up. Wheel lock is stiction: a wheel at
+rest stays at rest while the brake torque exceeds the other torques on it;
+wheel speeds never go negative; the drum stops exactly at zero.
+
+The code is written in the subset numba compiles; when numba is installed
+it is compiled once (and cached), otherwise it runs as plain Python.
+"""
+
+from __future__ import annotations
+
+import math
+import os
+
+import numpy as np
+
+from .tyre import dmu_of, mu_of
+
+try:  # pragma: no cover - exercised whichever way the machine is set up
+    if os.environ.get("ABS_PLANT_JIT", "1") == "0":
+        raise ImportError
+    from numba import njit as _njit
+
+    def jit(fn):  # type: ignore[no-untyped-def]
+        return _njit(cache=True, nogil=True)(fn)
+
+    JIT = True
+except ImportError:  # pragma: no cover
+
+    def jit(fn):  # type: ignore[no-untyped-def]
+        return fn
+
+    JIT = False
+
+_mu = jit(mu_of)
+_dmu = jit(dmu_of)
+
+# ---- state S -------------------------------------------------------------
+T = 0  # simulation time, s
+V = 1  # drum surface speed, m/s
+X = 2  # drum surface distance, m
+W = 3  # wheel angular speed, rad/s: W + i (i = 0 front, 1 rear)
+TH = 5  # wheel angle, rad
+P = 7  # caliper pressure, bar
+SI = 9  # inlet valve opening 0..1
+SO = 11  # outlet valve opening 0..1
+NEXT_EDGE = 13  # wheel angle of the next tooth edge, rad
+TOOTH = 15  # index of the next tooth pitch
+E_BRAKE = 17  # energy dissipated by the brakes, J
+E_SLIP = 18  # by tyre slip
+E_VISC = 19  # by wheel viscous friction
+E_DRAG = 20  # by drum drag
+E_DRIVE = 21  # supplied by drive torques
+E_DYNO = 22  # supplied by the dynamometer while it holds the speed
+N_EDGES = 23  # tooth edges counted since the caller last reset: N_EDGES + i
+T_EDGE = 25  # time of the last tooth edge: T_EDGE + i
+ACC_F = 27  # drum acceleration through the accelerometer's first-order lag, m/s^2
+ACC = 28  # drum acceleration of the last sub-step, m/s^2
+PMC = 29  # master-cylinder pressure, bar
+MU = 30  # friction coefficient transmitted: MU + i (signed, + drives the wheel forward)
+SLIP = 32  # slip in the paper's sign: SLIP + i
+TB = 34  # brake torque: TB + i, N m
+LOCKED = 36  # 1 while the wheel is held at rest by the brake: LOCKED + i
+NS = 40
+
+# ---- parameters Q --------------------------------------------------------
+Q_M = 0  # drum equivalent mass at its surface, kg
+Q_DRAG0 = 1  # N
+Q_DRAG2 = 2  # N/(m/s)^2
+Q_HOLD_UNTIL = 3  # the dynamometer holds the drum speed until this time, s
+Q_PRES = 4  # reservoir pressure, bar
+Q_PED_T0 = 5  # pedal: start of apply, s
+Q_PED_RAMP = 6  # apply ramp, s
+Q_PED_P = 7  # full-pedal master pressure, bar
+Q_PED_T1 = 8  # start of release, s (inf: never)
+Q_PED_RRAMP = 9  # release ramp, s
+Q_PWM_T = 10  # PWM period, s
+Q_VALVE_ALPHA = 11  # solenoid lag factor per sub-step, 1 - exp(-h/tau)
+Q_ACC_ALPHA = 12  # accelerometer lag factor per sub-step
+Q_LAMINAR = 13  # bar
+Q_K_APPLY = 14  # bar/s/sqrt(bar)
+Q_K_RELEASE = 15
+Q_K_CHECK = 16
+QW = 20  # first per-wheel parameter; wheel i at QW + i * QW_N
+QW_N = 16
+QW_N_LOAD = 0  # normal load, N
+QW_R = 1  # rolling radius, m
+QW_J = 2  # inertia, kg m^2
+QW_C = 3  # viscous friction, N m s
+QW_KB = 4  # brake gain, N m / bar
+QW_MODEL = 5  # tyre model id
+QW_P1 = 6  # tyre parameters p1..p4 at QW_P1 .. QW_P1 + 3
+QW_DRIVE = 10  # drive torque, N m
+NQ = QW + 2 * QW_N
+
+# ---- valve command C (per wheel i at 3 * i) -------------------------------
+C_PASSIVE = 0  # 1: valves de-energised (inlet open, outlet closed)
+C_APPLY = 1  # inlet duty 0..1
+C_RELEASE = 2  # outlet duty 0..1
+NC = 6
+
+
+@jit
+def pedal_pressure(Q: np.ndarray, t: float) -> float:
+    t0 = Q[Q_PED_T0]
+    if t < t0:
+        return 0.0
+    ramp = Q[Q_PED_RAMP]
+    p = Q[Q_PED_P] if ramp <= 0.0 or t >= t0 + ramp else Q[Q_PED_P] * (t - t0) / ramp
+    t1 = Q[Q_PED_T1]
+    if t >= t1:
+        rr = Q[Q_PED_RRAMP]
+        f = 0.0 if rr <= 0.0 else 1.0 - (t - t1) / rr
+        if f < 0.0:
+            f = 0.0
+        p = p * f
+    return p
+
+
+@jit
+def _cum_on(tau: float, duty: float, period: float) -> float:
+    """On-time of a PWM signal (on at the start of each period) from 0 to tau."""
+    u = tau / period
+    k = math.floor(u)
+    frac = (u - k) * period
+    on = duty * period
+    return k * on + (frac if frac < on else on)
+
+
+@jit
+def _orifice(dp: float, laminar: float) -> float:
+    """Signed flow shape of an orifice: sqrt law, linear below ``laminar`` bar."""
+    return dp / math.sqrt(abs(dp) + laminar)
+
+
+@jit
+def _tyre(Q: np.ndarray, base: int, v: float, w: float) -> tuple:
+    """Force on the wheel (forward positive), dF/dv, dF/dw (stabilising part), slip s, mu."""
+    r = Q[base + QW_R]
+    wr = w * r
+    if v >= wr:
+        if v <= 1e-9:
+            return 0.0, 0.0, 0.0, 0.0, 0.0
+        s = (v - wr) / v
+        ds_dv = wr / (v * v)
+        ds_dw = -r / v
+    else:
+        s = (v - wr) / wr
+        ds_dv = 1.0 / wr
+        ds_dw = -v / (w * w * r)
+    sa = abs(s)
+    model = int(Q[base + QW_MODEL])
+    p1 = Q[base + QW_P1]
+    p2 = Q[base + QW_P1 + 1]
+    p3 = Q[base + QW_P1 + 2]
+    p4 = Q[base + QW_P1 + 3]
+    mu = _mu(model, p1, p2, p3, p4, sa)
+    dmu = _dmu(model, p1, p2, p3, p4, sa)
+    if dmu < 0.0:
+        dmu = 0.0  # beyond the peak the slip mode is unstable: leave it explicit
+    n = Q[base + QW_N_LOAD]
+    mu_signed = mu if s >= 0.0 else -mu
+    return n * mu_signed, n * dmu * ds_dv, n * dmu * ds_dw, s, mu_signed
+
+
+@jit
+def advance(S: np.ndarray, Q: np.ndarray, C: np.ndarray, pitch: np.ndarray, n: int, h: float) -> None:
+    """Integrate ``n`` sub-steps of ``h`` seconds in place."""
+    m = Q[Q_M]
+    valve_a = Q[Q_VALVE_ALPHA]
+    acc_a = Q[Q_ACC_ALPHA]
+    lam = Q[Q_LAMINAR]
+    pres = Q[Q_PRES]
+    pwm_t = Q[Q_PWM_T]
+    teeth = pitch.shape[1]
+    F = np.zeros(2)
+    dFv = np.zeros(2)
+    dFw = np.zeros(2)
+    tq = np.zeros(2)
+    locked = np.zeros(2)
+    tb = np.zeros(2)
+    for _ in range(n):
+        t = S[T]
+        pmc = pedal_pressure(Q, t)
+        S[PMC] = pmc
+        # -- valves and hydraulics (explicit)
+        for i in range(2):
+            c = 3 * i
+            if C[c + C_PASSIVE] > 0.5:
+                u_in = 1.0
+                u_out = 0.0
+            else:
+                u_in = (_cum_on(t + h, C[c + C_APPLY], pwm_t) - _cum_on(t, C[c + C_APPLY], pwm_t)) / h
+                u_out = (_cum_on(t + h, C[c + C_RELEASE], pwm_t) - _cum_on(t, C[c + C_RELEASE], pwm_t)) / h
+            S[SI + i] += (u_in - S[SI + i]) * valve_a
+            S[SO + i] += (u_out - S[SO + i]) * valve_a
+            p = S[P + i]
+            q = Q[Q_K_APPLY] * S[SI + i] * _orifice(pmc - p, lam)
+            if p > pmc:
+                q -= Q[Q_K_CHECK] * _orifice(p - pmc, lam)
+            if p > pres:
+                q -= Q[Q_K_RELEASE] * S[SO + i] * _orifice(p - pres, lam)
+            p += h * q
+            if p < pres:
+                p = pres
+            S[P + i] = p
+            tb[i] = Q[QW + i * QW_N + QW_KB] * (p - pres)
+        # -- tyres, wheels and drum (linearly implicit Euler)
+        v = S[V]
+        hold = t < Q[Q_HOLD_UNTIL]
+        drag = 0.0
+        ddrag = 0.0
+        if v > 0.0:
+            drag = Q[Q_DRAG0] + Q[Q_DRAG2] * v * v
+            ddrag = 2.0 * Q[Q_DRAG2] * v
+        f_v = -drag / m
+        a_vv = -ddrag / m
+        num_extra = 0.0
+        den_extra = 0.0
+        for i in range(2):
+            base = QW + i * QW_N
+            w = S[W + i]
+            r = Q[base + QW_R]
+            j = Q[base + QW_J]
+            cv = Q[base + QW_C]
+            f, fv, fw, s, mu_s = _tyre(Q, base, v, w)
+            F[i] = f
+            dFv[i] = fv
+            dFw[i] = fw
+            S[MU + i] = mu_s
+            S[SLIP + i] = -s
+            drive = Q[base + QW_DRIVE]
+            torque = r * f + drive - cv * w
+            if w <= 0.0 and torque <= tb[i] and torque >= -tb[i]:
+                locked[i] = 1.0  # stiction: the brake holds the wheel
+                tq[i] = 0.0
+            else:
+                locked[i] = 0.0
+                tq[i] = torque - tb[i]
+            f_v -= f / m
+            a_vv -= fv / m
+        hf_v = h * f_v
+        den = 1.0 - h * a_vv
+        num = hf_v
+        dw0 = np.zeros(2)
+        a_iv = np.zeros(2)
+        d_i = np.zeros(2)
+        for i in range(2):
+            if locked[i] > 0.5:
+                continue
+            base = QW + i * QW_N
+            r = Q[base + QW_R]
+            j = Q[base + QW_J]
+            a_ii = (r * dFw[i] - Q[base + QW_C]) / j
+            d_i[i] = 1.0 - h * a_ii
+            a_iv[i] = r * dFv[i] / j
+            a_vi = -dFw[i] / m
+            dw0[i] = h * tq[i] / j
+            num += h * a_vi * dw0[i] / d_i[i]
+            den -= h * a_vi * h * a_iv[i] / d_i[i]
+        dv = 0.0 if hold else num / den
+        v_new = v + dv
+        if v_new < 0.0:
+            v_new = 0.0
+        dv = v_new - v
+        if hold:
+            S[E_DYNO] += -(f_v * m) * v * h  # the dyno cancels every force on the drum
+        for i in range(2):
+            base = QW + i * QW_N
+            w = S[W + i]
+            if locked[i] > 0.5:
+                w_new = 0.0
+            else:
+                w_new = w + (dw0[i] + h * a_iv[i] * dv) / d_i[i]
+                if w_new < 0.0:
+                    w_new = 0.0
+            w_mid = 0.5 * (w + w_new)
+            r = Q[base + QW_R]
+            S[E_BRAKE] += tb[i] * w_mid * h
+            S[E_SLIP] += F[i] * (0.5 * (v + v_new) - w_mid * r) * h
+            S[E_VISC] += Q[base + QW_C] * w_mid * w_mid * h
+            S[E_DRIVE] += Q[base + QW_DRIVE] * w_mid * h
+            S[W + i] = w_new
+            S[TB + i] = tb[i]
+            S[LOCKED + i] = locked[i]
+            # teeth passing the pick-up
+            th0 = S[TH + i]
+            th1 = th0 + w_mid * h
+            S[TH + i] = th1
+            while th1 >= S[NEXT_EDGE + i]:
+                frac = (S[NEXT_EDGE + i] - th0) / (th1 - th0) if th1 > th0 else 1.0
+                S[T_EDGE + i] = t + frac * h
+                S[N_EDGES + i] += 1.0
+                k = int(S[TOOTH + i])
+                S[NEXT_EDGE + i] += pitch[i, k]
+                S[TOOTH + i] = float((k + 1) % teeth)
+        S[E_DRAG] += drag * 0.5 * (v + v_new) * h
+        acc = dv / h
+        S[ACC] = acc
+        S[ACC_F] += (acc - S[ACC_F]) * acc_a
+        S[V] = v_new
+        S[X] += 0.5 * (v + v_new) * h
+        S[T] = t + h
+
+
+def kinetic_energy(S: np.ndarray, Q: np.ndarray) -> float:
+    e = 0.5 * Q[Q_M] * S[V] ** 2
+    for i in range(2):
+        e += 0.5 * Q[QW + i * QW_N + QW_J] * S[W + i] ** 2
+    return float(e)
