@@ -53,8 +53,9 @@ class Encoder:
         for n in self._counters:
             self._counters[n] = 0
 
-    def payload(self, name: str, signals: Mapping[str, Any]) -> bytearray:
-        """Encoded and protected payload of ``name``; advances its alive counter."""
+    def payload(self, name: str, signals: Mapping[str, Any], counter: int | None = None) -> bytearray:
+        """Encoded and protected payload of ``name``; advances its alive counter.
+        ``counter`` forces the alive counter value (fault injection)."""
         spec = self._specs[name]
         values: dict[str, Any] = {}
         for sig, lo, hi in self._limits[name]:
@@ -78,26 +79,36 @@ class Encoder:
         if len(signals) != len(values):
             unknown = sorted(s for s in signals if s not in values)
             raise EncodeError(f"{name}: unknown signal(s) {', '.join(unknown)}")
-        counter = self._counters[name]
+        own = self._counters[name]
+        counter = own if counter is None else counter & 0x0F
         values[COUNTER_SIGNAL] = counter
         values[CRC_SIGNAL] = 0
         buf = bytearray(
             spec.cantools_message.encode(values, scaling=True, padding=False, strict=False)
         )
         self.e2e.protect(buf, spec.data_ids)
-        self._counters[name] = (counter + 1) & 0x0F
+        self._counters[name] = (own + 1) & 0x0F
         self.sent[name] += 1
         return buf
 
-    def encode(self, name: str, signals: Mapping[str, Any], timestamp: float = 0.0) -> can.Message:
+    def encode(
+        self, name: str, signals: Mapping[str, Any], timestamp: float = 0.0, counter: int | None = None
+    ) -> can.Message:
         spec = self._specs[name]
         return can.Message(
             timestamp=timestamp,
             arbitration_id=spec.frame_id,
             is_extended_id=False,
             dlc=spec.dlc,
-            data=self.payload(name, signals),
+            data=self.payload(name, signals, counter),
         )
+
+    def counter(self, name: str) -> int:
+        """The alive counter the next frame of ``name`` will carry."""
+        return self._counters[name]
+
+    def set_counter(self, name: str, value: int) -> None:
+        self._counters[name] = value & 0x0F
 
 
 @dataclass

@@ -25,7 +25,7 @@ class WheelParams:
 @dataclass(frozen=True)
 class ActuatorModel:
     model: Literal["integrator", "integrator_ramp", "integrator_lag"] = field(
-        "integrator_lag",
+        "integrator_ramp",
         doc="Ga(s) = ga/s with the torque taken to step to Tbc (the paper's Eq. 10b), ga/s with the torque "
         "ramping over the period, or ga/(s (tau s + 1))",
     )
@@ -40,11 +40,18 @@ class ControllerConfig:
     kv_dt: float | Literal["optimal"] = field("optimal", gt=0, doc="kv times dt; 'optimal' = (2 - beta)/beta (Eq. 15) at beta_range's upper end")
     beta_range: tuple[float, float] = field((0.2, 1.2), gt=0, lt=2, doc="range of beta = b3 ga / (b3_hat ga_hat) the design must hold for")
     smc_gain: float = field(25.0, gt=0, doc="k of the sliding-mode laws, 1/s")
-    boundary_layer: float = field(0.02, gt=0, le=1, doc="phi of the boundary-layer law (slip)")
+    boundary_layer: float = field(0.05, gt=0, le=1, doc="phi of the boundary-layer law (slip)")
     actuator: ActuatorModel = field(default_factory=ActuatorModel)
     measurement_delay: float = field(0.5, ge=0, le=2, doc="periods the slip measurement trails its sample (0.5: speed averaged over the last period); the minor loop aligns the modelled torque with it (not for the integrator model)")
+    slip_filter: float = field(0.5, gt=0, le=1, doc="first-order low-pass factor on the measured slip per period (1: none); its lag (1-a)/a periods is added to measurement_delay")
     wheel_edges_per_rev: int = field(96, ge=0, le=4000, doc="edges per turn the speed sensors time (48 teeth, both flanks); adds half an edge interval to measurement_delay (0: do not)")
     supply_bar: float = field(0.0, ge=0, le=400, doc="pump pressure available to the inlet valves in antispin (0: none)")
+
+    @property
+    def total_delay(self) -> float:
+        """Measurement delay in periods including the slip filter's lag."""
+        a = self.slip_filter
+        return self.measurement_delay + (1.0 - a) / a
 
     def __post_init__(self) -> None:
         lo, hi = self.beta_range
@@ -64,8 +71,8 @@ class ActivationConfig:
 class EstimatorConfig:
     source: Literal["estimator", "drum"] = field("estimator", doc="vehicle speed from wheels + accelerometer, or the test cell's drum reference")
     accel_lag_ms: float = field(5.3, ge=0, le=100, doc="accelerometer first-order lag to compensate")
-    correction_gain: float = field(0.02, gt=0, le=1, doc="share of the wheel-speed error corrected per cycle while a wheel is free rolling")
-    bias_gain: float = field(0.02, ge=0, le=1, doc="bias correction per cycle, (m/s^2) per (m/s) of wheel-speed error, while free rolling")
+    correction_gain: float = field(0.04, gt=0, le=1, doc="share of the wheel-speed error corrected per cycle while a wheel is free rolling")
+    bias_gain: float = field(0.08, ge=0, le=1, doc="bias correction per cycle, (m/s^2) per (m/s) of wheel-speed error, while free rolling")
     free_rolling_bar: float = field(2.0, ge=0, doc="a wheel with less caliper pressure is judged free rolling")
 
 
@@ -105,6 +112,7 @@ class AbsConfig:
     period_ms: float = field(5.0, ge=1, le=100, doc="control period dt")
     clock: Literal["wall", "sim"] = field("wall", doc="wall: monotonic clock, step on WHEEL_SPEEDS; sim: time from SIM_TIME, step at its arrival")
     trigger: str = field("WHEEL_SPEEDS", doc="the cycle's sensor frame")
+    deadline_ms: float = field(2.0, gt=0, le=100, doc="a command that leaves later than this after its trigger frame is a late cycle")
     front: WheelParams = field(default_factory=WheelParams)
     rear: WheelParams = field(default_factory=lambda: WheelParams(brake_gain_nm_per_bar=7.0))
     controller: ControllerConfig = field(default_factory=ControllerConfig)
@@ -138,8 +146,10 @@ class AbsConfig:
         """kv * dt, resolving 'optimal' by Eq. 15 at the top of the beta range."""
         kv = self.controller.kv_dt
         if kv == "optimal":
-            hi = self.controller.beta_range[1]
-            return (2.0 - hi) / hi
+            from .design import optimal_kv_dt
+
+            c = self.controller
+            return optimal_kv_dt(c.actuator.model, c.actuator.lag_ms, c.total_delay, c.beta_range[1], self.dt)
         return float(kv)
 
     @property

@@ -51,6 +51,7 @@ class WheelControlState:
     avg_hist: list[float] = field(default_factory=list)  # model torque averaged over recent periods, newest first
     phase: int = 0  # rule-based phase
     omega_prev: float = 0.0  # rule-based: wheel speed of the last cycle
+    lam_f: float = 0.0  # filtered slip (controller.slip_filter)
 
 
 def sat(x: float, lo: float, hi: float) -> float:
@@ -89,20 +90,54 @@ class SlipLaw:
 
     def __init__(self, cfg: AbsConfig) -> None:
         c = cfg.controller
-        self.law = c.law
-        self.b3_hat = c.b3_hat
-        self.ga_hat = c.ga_hat_nm_per_ms * 1000.0  # N m/s
-        self.kv = cfg.kv
-        self.k = c.smc_gain
-        self.phi = c.boundary_layer
-        self.model = c.actuator.model
-        self.tau = c.actuator.lag_ms / 1000.0
-        dt = cfg.dt
+        self._setup(
+            law=c.law,
+            b3_hat=c.b3_hat,
+            ga_hat_nm_per_ms=c.ga_hat_nm_per_ms,
+            kv=cfg.kv,
+            smc_gain=c.smc_gain,
+            boundary_layer=c.boundary_layer,
+            model=c.actuator.model,
+            lag_ms=c.actuator.lag_ms,
+            dt=cfg.dt,
+            measurement_delay=c.total_delay,
+            edges_per_rev=c.wheel_edges_per_rev,
+        )
+
+    @classmethod
+    def from_params(cls, **kw: float | str) -> "SlipLaw":
+        law = cls.__new__(cls)
+        law._setup(**kw)  # type: ignore[arg-type]
+        return law
+
+    def _setup(
+        self,
+        *,
+        law: str,
+        b3_hat: float,
+        ga_hat_nm_per_ms: float,
+        kv: float,
+        smc_gain: float,
+        boundary_layer: float,
+        model: str,
+        lag_ms: float,
+        dt: float,
+        measurement_delay: float,
+        edges_per_rev: int,
+    ) -> None:
+        self.law = law
+        self.b3_hat = b3_hat
+        self.ga_hat = ga_hat_nm_per_ms * 1000.0  # N m/s
+        self.kv = kv
+        self.k = smc_gain
+        self.phi = boundary_layer
+        self.model = model
+        self.tau = lag_ms / 1000.0
         self.p = math.exp(-dt / self.tau)
         self.lag_end = self.tau * (1.0 - self.p)  # integral of the lag's response over a period, per unit step
         self.lag_avg = self.tau * (1.0 - self.lag_end / dt)
-        self.d = c.measurement_delay
-        self.teeth = c.wheel_edges_per_rev
+        self.d = measurement_delay
+        self.teeth = edges_per_rev
 
     def gain_x(self, st: WheelControlState, x1: float, x2: float, lam: float) -> float:
         """The factor x in Tbc = -(x / b3_hat) w: x1 braking, x2 / (1 - lam) antispin."""
@@ -115,6 +150,7 @@ class SlipLaw:
         st.active = True
         st.mode = mode
         st.lam = lam
+        st.lam_f = lam
         st.tbc = tb_now
         st.avg_hist = [tb_now] * 4
         st.w = -self.b3_hat * tb_now / max(x, 1e-3)
@@ -179,13 +215,17 @@ class SlipLaw:
 
 
 class RuleBasedAbs:
-    """Classical ABS phases from wheel deceleration and slip thresholds.
+    """Classical ABS phases from wheel deceleration and slip thresholds (the
+    cycle of production systems, e.g. the Bosch ABS 2):
 
-    1 apply (valves passive) until the wheel decelerates beyond -a;
-    2 hold while the slip grows, until it exceeds the release slip;
-    3 release until the wheel stops decelerating (above -a);
-    4 hold until the wheel accelerates beyond +a or the slip has recovered;
-    5 pulsed reapply until -a again, then 2.
+    1 build: apply until the wheel decelerates beyond -a;
+    2 hold: until the slip exceeds the release slip (-> 3), or the wheel stops
+      decelerating (-> 5);
+    3 release: until the wheel stops decelerating (above -a);
+    4 hold: while the wheel re-accelerates beyond +a;
+    5 pulsed build: reapply duty until -a (-> 2) or the release slip (-> 3).
+
+    The wheel acceleration is the rim speed difference over two periods.
     """
 
     def __init__(self, cfg: AbsConfig) -> None:
@@ -199,24 +239,35 @@ class RuleBasedAbs:
         st.active = True
         st.phase = 2
         st.omega_prev = omega
+        st.w = omega  # rule-based: w holds the wheel speed two periods back
 
     def step(self, st: WheelControlState, lam: float, omega: float, radius: float, dt: float) -> float:
-        acc = (omega - st.omega_prev) * radius / dt
+        acc = (omega - st.w) * radius / (2.0 * dt)
+        st.w = st.omega_prev
         st.omega_prev = omega
         slip = -lam
-        if st.phase == 2:
+        ph = st.phase
+        if ph == 1:
+            if acc < -self.a_minus:
+                ph = 2
+        elif ph == 2:
             if slip > self.release_slip:
-                st.phase = 3
-        elif st.phase == 3:
-            if acc > -self.a_minus and slip < self.release_slip:
-                st.phase = 4
-        elif st.phase == 4:
-            if acc > self.a_plus or slip < 0.5 * self.release_slip:
-                st.phase = 5
-        elif st.phase == 5:
-            if acc < -self.a_minus or slip > self.release_slip:
-                st.phase = 2
-        u = {2: 0.0, 3: -1.0, 4: 0.0, 5: self.reapply}.get(st.phase, 0.0)
+                ph = 3
+            elif acc > -self.a_minus:
+                ph = 5
+        elif ph == 3:
+            if acc > -self.a_minus:
+                ph = 4
+        elif ph == 4:
+            if acc < self.a_plus:
+                ph = 5
+        elif ph == 5:
+            if slip > self.release_slip:
+                ph = 3
+            elif acc < -self.a_minus:
+                ph = 2
+        st.phase = ph
+        u = {1: 1.0, 2: 0.0, 3: -1.0, 4: 0.0, 5: self.reapply}[ph]
         st.u = u
         return u
 

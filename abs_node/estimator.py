@@ -69,7 +69,10 @@ class SpeedEstimator:
         st.rim_acc = ra  # type: ignore[assignment]
         st.rim_prev = rim
         a = accel_mps2 - st.bias
-        v_pred = st.v + a * dt + self.tau * (accel_mps2 - st.a_prev)
+        a_prev = st.a_prev - st.bias
+        # trapezoidal integral of the measured acceleration, plus tau times its change:
+        # the integral of a first-order-lagged signal trails the true one by tau * a
+        v_pred = st.v + 0.5 * (a + a_prev) * dt + self.tau * (accel_mps2 - st.a_prev)
         st.a_prev = accel_mps2
         free = [
             not controlled[i]

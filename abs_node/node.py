@@ -159,6 +159,7 @@ class AbsNode:
                 )
         v = view.v_est
         act = cfg.activation
+        alpha = cfg.controller.slip_filter
         pmc = bs["MasterCylPressure"]
         for i in range(2):
             c = ctl[i]
@@ -166,6 +167,8 @@ class AbsNode:
             x1 = v / radii[i]
             x2 = omega[i]
             lam = slip_braking(x1, x2)
+            if fresh and alpha < 1.0:
+                lam = c.lam_f = c.lam_f + alpha * (lam - c.lam_f) if c.active else lam
             view.slip[i] = lam
             if cfg.controller.law == "none":
                 view.u[i] = 0.0
@@ -201,7 +204,8 @@ class AbsNode:
                 view.u[i] = u
             else:
                 view.u[i] = 0.0
-            c.omega_prev = omega[i]
+            if cfg.controller.law != "rule_based" or not c.active:
+                c.omega_prev = omega[i]
         view.active = [ctl[0].active, ctl[1].active]
         view.passive = not (view.active[0] or view.active[1])
         if sup.state != "FAULT":
@@ -253,13 +257,14 @@ class AbsNode:
                     },
                 )
             )
+            wall = cfg.clock == "wall"  # in lock-step wall-clock timing would make the log depend on the machine
             out.append(
                 enc.encode(
                     "ABS_TIMING",
                     {
-                        "LateCycles": min(65535, tm.late_cycles),
-                        "WorstLateness": min(65535.0, tm.worst_lateness_us),
-                        "MaxCycleTime": min(65535.0, tm.max_cycle_us),
+                        "LateCycles": min(65535, tm.late_cycles) if wall else 0,
+                        "WorstLateness": min(65535.0, tm.worst_lateness_us) if wall else 0,
+                        "MaxCycleTime": min(65535.0, tm.max_cycle_us) if wall else 0,
                     },
                 )
             )

@@ -82,6 +82,7 @@ class HydraulicsConfig:
     laminar_bar: float = field(0.5, gt=0, le=10, doc="pressure difference below which orifice flow turns laminar (linear)")
     valve_bandwidth_hz: float = field(40.0, gt=1, lt=50, doc="solenoid first-order lag bandwidth (the paper: under 50 Hz)")
     pwm_frequency_hz: float = field(200.0, gt=1, le=20000)
+    pump_bar: float = field(0.0, ge=0, le=400, doc="pump pressure the inlet valves see while commanded active (traction control); 0: no pump")
     failsafe_cycles: int = field(3, ge=1, le=1000, doc="control periods without a valid command before the valves de-energise")
 
 

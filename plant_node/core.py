@@ -94,6 +94,7 @@ Q_LAMINAR = 13  # bar
 Q_K_APPLY = 14  # bar/s/sqrt(bar)
 Q_K_RELEASE = 15
 Q_K_CHECK = 16
+Q_PUMP = 17  # pump pressure the inlet valves see while active (antispin), bar
 QW = 20  # first per-wheel parameter; wheel i at QW + i * QW_N
 QW_N = 16
 QW_N_LOAD = 0  # normal load, N
@@ -208,9 +209,12 @@ def advance(S: np.ndarray, Q: np.ndarray, C: np.ndarray, pitch: np.ndarray, n: i
             S[SI + i] += (u_in - S[SI + i]) * valve_a
             S[SO + i] += (u_out - S[SO + i]) * valve_a
             p = S[P + i]
-            q = Q[Q_K_APPLY] * S[SI + i] * _orifice(pmc - p, lam)
-            if p > pmc:
-                q -= Q[Q_K_CHECK] * _orifice(p - pmc, lam)
+            supply = pmc
+            if C[c + C_PASSIVE] < 0.5 and Q[Q_PUMP] > pmc:
+                supply = Q[Q_PUMP]  # the active valve block connects the pump (traction control)
+            q = Q[Q_K_APPLY] * S[SI + i] * _orifice(supply - p, lam)
+            if p > supply:
+                q -= Q[Q_K_CHECK] * _orifice(p - supply, lam)
             if p > pres:
                 q -= Q[Q_K_RELEASE] * S[SO + i] * _orifice(p - pres, lam)
             p += h * q

@@ -143,6 +143,7 @@ class TestCell:
         Q[core.Q_K_APPLY] = hy.apply_coeff
         Q[core.Q_K_RELEASE] = hy.release_coeff
         Q[core.Q_K_CHECK] = hy.check_valve_coeff
+        Q[core.Q_PUMP] = hy.pump_bar
         teeth = p.sensors.wheel_speed.teeth * p.sensors.wheel_speed.edges_per_tooth  # edges per turn
         self.pitch = np.zeros((2, teeth))
         self.sensors = []

@@ -1,0 +1,114 @@
+"""Gain design: Eq. 15 of the paper, and its generalisation to the modelled loop.
+
+For the paper's loop (actuator model ``integrator``: the torque reaches Tbc
+at once, no measurement delay) Eq. 15 gives kv* = (2 - beta)/(beta dt),
+taken at the top of the configured beta range (where the loop is closest to
+its stability limit), as the paper does.
+
+For the ``integrator_ramp`` and ``integrator_lag`` models the loop also has
+the torque ramp over the period, the solenoid lag and the measurement delay.
+There ``optimal`` is the kv that minimises the paper's own criterion, the sum
+of the absolute impulse response from a change of the disturbance D2 to the
+slip (the error bound of Eq. 16), for that loop at the top of the beta range.
+The loop is simulated with the controller's own step function against a
+linear plant, so the design and the code cannot disagree.
+"""
+
+from __future__ import annotations
+
+import math
+from functools import lru_cache
+
+N_STEPS = 160
+
+
+def eq15_kv_dt(beta: float) -> float:
+    return (2.0 - beta) / beta
+
+
+def eq13b_bound(beta: float) -> float:
+    """Upper stability bound on kv*dt for a given beta (Eq. 13b)."""
+    return 2.0 * (2.0 - beta) / beta
+
+
+@lru_cache(maxsize=64)
+def error_sum(model: str, lag_ms: float, delay: float, beta: float, kv_dt: float, dt: float) -> float:
+    """sum_k |lam(k) - lamT| after a unit step of D2 (times 1/dt), for the linear loop.
+
+    ``model`` is the controller's actuator model; the plant always has the
+    solenoid lag ``lag_ms`` (0: none) and a slip measurement ``delay`` periods
+    late. Returns inf if the response does not settle."""
+    from .control import SlipLaw, WheelControlState
+
+    if kv_dt >= eq13b_bound(min(max(beta, 0.01), 1.99)):
+        return math.inf
+    b3_hat, ga_hat = 1.4, 20.0  # only the ratios matter: beta scales the true plant
+    law = SlipLaw.from_params(
+        law="robust",
+        b3_hat=b3_hat,
+        ga_hat_nm_per_ms=ga_hat,
+        kv=kv_dt / dt,
+        smc_gain=1.0,
+        boundary_layer=1.0,
+        model=model,
+        lag_ms=max(lag_ms, 0.1),
+        dt=dt,
+        measurement_delay=delay if model != "integrator" else 0.0,
+        edges_per_rev=0,
+    )
+    x1, b3, ga = 60.0, b3_hat, beta * ga_hat * 1000.0
+    tb0 = 800.0
+    st = WheelControlState()
+    law.enter(st, 0, -0.1, x1, tb0)
+    tau = lag_ms / 1000.0
+    p = math.exp(-dt / tau) if tau > 0 else 0.0
+    le = tau * (1 - p)
+    la = tau * (1 - le / dt) if tau > 0 else 0.0
+    step = 1e-4  # small disturbance step, so nothing saturates
+    d_eq = (b3 / x1) * tb0
+    lam, hist, tb, s = -0.1, [-0.1, -0.1, -0.1, -0.1], tb0, 0.0
+    total = 0.0
+    errs = []
+    d_int = int(delay)
+    f = delay - d_int
+    for k in range(N_STEPS):
+        meas = (1 - f) * hist[-1 - d_int] + f * hist[-2 - d_int] if delay > 0 else lam
+        u = law.step(st, meas, -0.1, x1, 1e9, dt, delay if model != "integrator" else 0.0)
+        if model == "integrator" and tau <= 0:
+            tb_new = tb + ga * dt * u
+            avg = tb_new
+        else:
+            tb_new = tb + ga * (u * dt + (s - u) * le)
+            avg = tb + ga * (0.5 * u * dt + (s - u) * la)
+            s = u + (s - u) * p
+        dist = d_eq + (step / dt if k >= 1 else 0.0)
+        lam = lam + dt * dist - dt * (b3 / x1) * avg
+        tb = tb_new
+        hist.append(lam)
+        del hist[:-4]
+        e = abs(lam + 0.1)
+        if not math.isfinite(e) or e > 1.0:
+            return math.inf
+        total += e
+        errs.append(e)
+    if max(errs[-20:]) > 1e-3 * max(errs):  # has not settled: unstable or nearly so
+        return math.inf
+    return total / step
+
+
+@lru_cache(maxsize=32)
+def optimal_kv_dt(model: str, lag_ms: float, delay: float, beta: float, dt: float) -> float:
+    """Eq. 15 for the paper's loop; else the minimiser of ``error_sum`` over kv*dt."""
+    if model == "integrator":
+        return eq15_kv_dt(beta)
+    grid = [0.02 * i for i in range(1, 76)]  # 0.02 .. 1.5
+    best = min(grid, key=lambda k: error_sum(model, lag_ms, delay, beta, k, dt))
+    lo, hi = max(0.005, best - 0.02), best + 0.02
+    g = (math.sqrt(5) - 1) / 2
+    for _ in range(20):
+        a, b = hi - g * (hi - lo), lo + g * (hi - lo)
+        if error_sum(model, lag_ms, delay, beta, round(a, 6), dt) < error_sum(model, lag_ms, delay, beta, round(b, 6), dt):
+            hi = b
+        else:
+            lo = a
+    return round(0.5 * (lo + hi), 4)

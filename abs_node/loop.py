@@ -1,0 +1,86 @@
+"""The controller's process loop: receive, step, send; nothing else.
+
+Wall clock: a step runs when the trigger frame (WHEEL_SPEEDS) arrives; if
+it does not come within 1.5 periods of the last one, a watchdog step runs on
+the deadline (every period) so that timeouts are detected and the passive
+command goes out. Sim clock: a step runs when the cycle's SIM_TIME frame
+arrives, with its time. Both measure the compute time of each cycle and its
+lateness against ``deadline_ms`` after the trigger.
+"""
+
+from __future__ import annotations
+
+import logging
+import threading
+import time
+from dataclasses import dataclass
+
+import can
+
+from .node import AbsNode
+
+log = logging.getLogger(__name__)
+
+
+@dataclass
+class LoopStats:
+    cycles: int = 0
+    watchdog_steps: int = 0
+    frames_in: int = 0
+    frames_out: int = 0
+    send_errors: int = 0
+    compute_us: list[float] | None = None
+
+
+def send_all(bus: can.BusABC, frames: list[can.Message], stats: LoopStats) -> None:
+    for m in frames:
+        try:
+            bus.send(m, timeout=0.002)
+            stats.frames_out += 1
+        except can.CanError as exc:  # full queue (ENOBUFS) or bus error: counted, never blocks the loop
+            stats.send_errors += 1
+            log.debug("send failed: %s", exc)
+
+
+def run(bus: can.BusABC, node: AbsNode, stop: threading.Event, keep_times: bool = False) -> LoopStats:
+    cfg = node.cfg
+    period_ns = int(round(cfg.dt * 1e9))
+    deadline_ns = int(round(cfg.deadline_ms * 1e6))
+    stats = LoopStats(compute_us=[] if keep_times else None)
+    wall = cfg.clock == "wall"
+    watchdog_at = None
+    while not stop.is_set():
+        timeout = 0.1
+        if wall and watchdog_at is not None:
+            timeout = max(0.0, (watchdog_at - time.monotonic_ns()) / 1e9)
+        try:
+            msg = bus.recv(timeout=timeout)
+        except can.CanError as exc:
+            log.warning("receive failed: %s", exc)
+            msg = None
+        now = time.monotonic_ns()
+        if msg is not None:
+            stats.frames_in += 1
+            t0 = time.perf_counter_ns()
+            if not node.feed(msg, now):
+                continue
+            step_now = now if wall else (node.sim_now_ns or 0)
+            frames = node.step(step_now)
+            send_all(bus, frames, stats)
+            t1 = time.perf_counter_ns()
+            compute_us = (t1 - t0) / 1000.0
+            sent = time.monotonic_ns()
+            lateness_us = (sent - now - deadline_ns) / 1000.0
+            node.timing.record(compute_us, lateness_us)
+            stats.cycles += 1
+            if stats.compute_us is not None:
+                stats.compute_us.append(compute_us)
+            watchdog_at = now + period_ns + period_ns // 2
+        elif wall and watchdog_at is not None and now >= watchdog_at:
+            frames = node.step(now)
+            send_all(bus, frames, stats)
+            stats.watchdog_steps += 1
+            watchdog_at = now + period_ns
+    # leave the valves de-energised: base braking
+    send_all(bus, [node.passive_command()], stats)
+    return stats

@@ -1,0 +1,55 @@
+"""abs-node run: the controller on a live bus."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from abs_common.bus import add_bus_arguments, open_bus, spec_from_args
+from abs_common.cli import mark_ready, stop_on_signals
+from abs_common.config import ConfigError
+
+from .. import loop
+from ..config import LAWS, load_abs
+from ..node import AbsNode
+
+
+def add_subparser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("run", help="run the controller on the bus")
+    p.add_argument("--config", help="controller YAML (default: configs/abs_node.yaml)")
+    p.add_argument("--clock", choices=("wall", "sim"), help="override the config's clock")
+    p.add_argument("--law", choices=LAWS, help="override the control law")
+    p.add_argument("--ready-file", help="write this file once the bus is open")
+    p.add_argument("--quiet", action="store_true", help="no summary line at the end")
+    add_bus_arguments(p)
+    p.set_defaults(func=_do)
+
+
+def _do(args: argparse.Namespace) -> int:
+    over: dict = {}
+    if args.clock:
+        over["clock"] = args.clock
+    if args.law:
+        over.setdefault("controller", {})["law"] = args.law
+    cfg = load_abs(args.config, over, "command line")
+    node = AbsNode(cfg)
+    if cfg.clock == "sim" and cfg.trigger != "WHEEL_SPEEDS":
+        raise ConfigError("trigger: the sim clock steps on SIM_TIME; keep trigger WHEEL_SPEEDS")
+    stop = stop_on_signals()
+    bus, why = open_bus(spec_from_args(args).merged(cfg.bus.spec()), default_bitrate=node.contract.bitrate)
+    try:
+        mark_ready(args.ready_file, why)
+        st = loop.run(bus, node, stop)
+    finally:
+        bus.shutdown()
+    if not args.quiet:
+        tm = node.timing
+        print(
+            f"abs-node: {cfg.controller.law} law, {cfg.clock} clock on {why}; {st.cycles} cycles "
+            f"({st.watchdog_steps} watchdog), state {node.sup.state}"
+            f"{' ' + node.sup.fault if node.sup.state == 'FAULT' else ''}, "
+            f"max cycle {tm.max_cycle_us:.0f} us, {tm.late_cycles} late, "
+            f"{node.parser.rejected()} frames rejected, {st.send_errors} send errors",
+            file=sys.stderr,
+        )
+    return 0

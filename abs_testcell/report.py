@@ -1,0 +1,337 @@
+"""Metrics and plots of a braking run, computed from its CAN log alone.
+
+Definitions (see the README's "Metrics"):
+- braking starts at the first PLANT_TRUTH frame in phase BRAKING (pedal
+  applied, speed v0) and ends at standstill;
+- efficiency: the oracle's distance over the achieved distance between 0.8 v0
+  and 0.1 v0 (the adhesion-utilisation window of UN ECE R13); efficiency_full:
+  the same from the pedal application to standstill;
+- slip RMS error: true slip minus target, while the wheel is under control,
+  from 0.3 s after its first activation;
+- smoothness: total variation per second of the signed valve duty (apply
+  minus release; passive counts as full apply) and of the caliper pressure,
+  over the braking;
+- a wheel lock: the wheel below 5 % of the vehicle speed for over 20 ms, with
+  the vehicle above ``lock_min_speed`` (the ABS hands over to base braking
+  below its minimum speed, where every wheel locks by design);
+- speed estimate error: ABS_STATUS.VehSpeedEst against the true speed, above
+  2 m/s during braking;
+- sensor-to-command latency: each VALVE_CMD against the WHEEL_SPEEDS frame
+  its TriggerCounter names (real-time logs only; lock-step logs carry
+  simulation timestamps).
+"""
+
+from __future__ import annotations
+
+import json
+import math
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+
+from abs_common.dbc import Contract, load_contract
+
+from .logdata import LogData
+
+WHEELS = ("front", "rear")
+SUFFIX = ("_F", "_R")
+LOCK_MIN_SPEED = 2.0
+EST_MIN_SPEED = 2.0
+
+
+def _hold(t_src: np.ndarray, v_src: np.ndarray, t: np.ndarray, default: float = 0.0) -> np.ndarray:
+    """Sample-and-hold of (t_src, v_src) at times t."""
+    if len(t_src) == 0:
+        return np.full(len(t), default)
+    idx = np.searchsorted(t_src, t, side="right") - 1
+    out = v_src[np.clip(idx, 0, None)].astype(float)
+    out[idx < 0] = default
+    return out
+
+
+def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
+    """[start, end) index ranges where mask is True."""
+    out = []
+    i, n = 0, len(mask)
+    while i < n:
+        if mask[i]:
+            j = i
+            while j < n and mask[j]:
+                j += 1
+            out.append((i, j))
+            i = j
+        else:
+            i += 1
+    return out
+
+
+def _crossing_x(v: np.ndarray, x: np.ndarray, level: float) -> float | None:
+    below = np.nonzero(v <= level)[0]
+    if len(below) == 0:
+        return None
+    i = int(below[0])
+    if i == 0:
+        return float(x[0])
+    f = (v[i - 1] - level) / (v[i - 1] - v[i]) if v[i - 1] > v[i] else 1.0
+    return float(x[i - 1] + f * (x[i] - x[i - 1]))
+
+
+def _num(x: Any) -> Any:
+    if isinstance(x, (np.floating, float)):
+        return None if not math.isfinite(float(x)) else round(float(x), 6)
+    if isinstance(x, np.integer):
+        return int(x)
+    return x
+
+
+def compute(data: LogData, contract: Contract | None = None) -> dict[str, Any]:
+    """The run's metrics as a JSON-ready dict (None where the log cannot tell)."""
+    contract = contract or load_contract()
+    out: dict[str, Any] = {"log": data.path, "log_stats": dict(vars(data.stats))}
+    lockstep = data.has("SIM_TIME")
+    out["timing"] = "lock-step (simulation timestamps)" if lockstep else "real time (receive timestamps)"
+    tr = data["PLANT_TRUTH"]
+    tw = data["PLANT_TRUTH_WHEELS"]
+    t = tr.t
+    v = tr.get("VehSpeedTrue")
+    x = np.interp(t, tw.t, tw.get("Distance"))
+    phase = tr.get("Phase")
+    braking_idx = np.nonzero(phase == 2)[0]
+    run: dict[str, Any] = {"t_start_s": _num(t[0]), "duration_s": _num(t[-1] - t[0])}
+    out["run"] = run
+    if len(braking_idx) == 0:
+        run["braking"] = False
+        return out
+    k0 = int(braking_idx[0])
+    t_p, v0, x0 = t[k0], v[k0], x[k0]
+    info = data.series.get("PLANT_INFO")
+    if info is not None and len(info) and np.any(info.get("BrakeStartSpeed") > 0):
+        v0 = float(info.get("BrakeStartSpeed")[info.get("BrakeStartSpeed") > 0][-1])
+    stop_idx = np.nonzero((np.arange(len(t)) > k0) & (v <= 0.0))[0]
+    stopped = len(stop_idx) > 0
+    k1 = int(stop_idx[0]) if stopped else len(t) - 1
+    run.update(
+        braking=True,
+        pedal_time_s=_num(t_p - t[0]),
+        initial_speed_mps=_num(v0),
+        stopped=stopped,
+        stopping_time_s=_num(t[k1] - t_p) if stopped else None,
+        stopping_distance_m=_num(x[k1] - x0) if stopped else None,
+        final_speed_mps=_num(v[k1]),
+    )
+    ideal_stop = ideal_win = None
+    if info is not None and len(info):
+        iv = info.get("IdealValid") > 0
+        wv = info.get("WindowValid") > 0
+        if np.any(iv):
+            ideal_stop = float(info.get("IdealStopDist")[iv][-1])
+        if np.any(wv):
+            ideal_win = float(info.get("IdealWindowDist")[wv][-1])
+    xa = _crossing_x(v[k0:], x[k0:], 0.8 * v0)
+    xb = _crossing_x(v[k0:], x[k0:], 0.1 * v0)
+    win = (xb - xa) if (xa is not None and xb is not None) else None
+    run.update(
+        ideal_stopping_distance_m=_num(ideal_stop),
+        efficiency_full=_num(ideal_stop / (x[k1] - x0)) if (ideal_stop and stopped and x[k1] > x0) else None,
+        window_distance_m=_num(win),
+        ideal_window_distance_m=_num(ideal_win),
+        efficiency=_num(ideal_win / win) if (ideal_win and win) else None,
+    )
+    # ---- per wheel
+    status = data.series.get("ABS_STATUS")
+    diag = data.series.get("ABS_DIAG")
+    cmd = data.series.get("VALVE_CMD")
+    brake = data.series.get("BRAKE_STATUS")
+    dur = max(t[k1] - t_p, 1e-9)
+    tt = tw.t
+    vv = np.interp(tt, t, v)
+    in_brake = (tt >= t_p) & (tt <= t[k1])
+    wheels: dict[str, Any] = {}
+    for i, (wname, sfx) in enumerate(zip(WHEELS, SUFFIX)):
+        w: dict[str, Any] = {}
+        slip = tw.get("SlipTrue" + sfx)
+        # locks
+        locked = (slip < -0.95) & (vv > LOCK_MIN_SPEED) & in_brake
+        events = [r for r in _runs(locked) if tt[r[1] - 1] - tt[r[0]] >= 0.02]
+        w["lock_events"] = len(events)
+        first_lock = [r for r in _runs((slip < -0.95) & in_brake) if tt[r[1] - 1] - tt[r[0]] >= 0.02]
+        w["time_to_first_lock_s"] = _num(tt[first_lock[0][0]] - t_p) if first_lock else None
+        # control quality
+        if status is not None and len(status):
+            act = _hold(status.t, status.get("Active" + sfx), tt) > 0.5
+            if np.any(act & in_brake):
+                t_on = tt[np.nonzero(act & in_brake)[0][0]]
+                w["control_start_s"] = _num(t_on - t_p)
+                target = _hold(diag.t, diag.get("TargetSlip" + sfx), tt, np.nan) if diag is not None and len(diag) else np.full(len(tt), np.nan)
+                m = act & in_brake & (tt >= t_on + 0.3) & np.isfinite(target)
+                if np.any(m):
+                    err = slip[m] - target[m]
+                    w["slip_rms_error"] = _num(np.sqrt(np.mean(err**2)))
+                    w["slip_mean"] = _num(np.mean(slip[m]))
+                    w["target_slip"] = _num(np.median(target[m]))
+                else:
+                    w["slip_rms_error"] = None
+            else:
+                w["control_start_s"] = None
+                w["slip_rms_error"] = None
+        if cmd is not None and len(cmd):
+            mc = (cmd.t >= t_p) & (cmd.t <= t[k1])
+            mode = cmd.get("Mode" + sfx)
+            u = np.where(mode > 0.5, (cmd.get("ApplyDuty" + sfx) - cmd.get("ReleaseDuty" + sfx)) / 100.0, 1.0)
+            w["duty_tv_per_s"] = _num(np.sum(np.abs(np.diff(u[mc]))) / dur) if np.sum(mc) > 1 else None
+        if brake is not None and len(brake):
+            mb = (brake.t >= t_p) & (brake.t <= t[k1])
+            p = brake.get("CaliperPressure" + sfx)
+            w["pressure_tv_bar_per_s"] = _num(np.sum(np.abs(np.diff(p[mb]))) / dur) if np.sum(mb) > 1 else None
+        wheels[wname] = w
+    out["wheels"] = wheels
+    # ---- speed estimate
+    if status is not None and len(status):
+        vt = np.interp(status.t, t, v)
+        m = (status.t >= t_p) & (status.t <= t[k1]) & (vt >= EST_MIN_SPEED)
+        if np.any(m):
+            e = status.get("VehSpeedEst")[m] - vt[m]
+            out["speed_estimate"] = {
+                "rms_error_mps": _num(np.sqrt(np.mean(e**2))),
+                "max_abs_error_mps": _num(np.max(np.abs(e))),
+                "max_relative_error": _num(np.max(np.abs(e) / vt[m])),
+            }
+        codes = status.get("FaultCode")
+        nz = np.nonzero(codes > 0)[0]
+        if len(nz):
+            out["fault"] = {
+                "code": contract.choice_name("ABS_STATUS", "FaultCode", int(codes[nz[0]])),
+                "time_s": _num(status.t[nz[0]] - t[0]),
+            }
+    # ---- latency and deadlines
+    out["timing_stats"] = _latency(data, lockstep)
+    out["run"]["lost_commands"] = int(tw.get("LostCommands")[-1])
+    return out
+
+
+def _latency(data: LogData, lockstep: bool) -> dict[str, Any]:
+    res: dict[str, Any] = {}
+    ab = data.series.get("ABS_TIMING")
+    if ab is not None and len(ab):
+        res["late_cycles"] = int(ab.get("LateCycles")[-1])
+        res["worst_lateness_us"] = _num(ab.get("WorstLateness")[-1])
+        res["max_cycle_time_us"] = _num(ab.get("MaxCycleTime")[-1])
+    if lockstep or not (data.has("WHEEL_SPEEDS") and data.has("VALVE_CMD")):
+        return res
+    ws, cmd = data["WHEEL_SPEEDS"], data["VALVE_CMD"]
+    lat = []
+    j = 0
+    last_by_ctr: dict[int, float] = {}
+    for tc, ctr in zip(cmd.t, cmd.get("TriggerCounter").astype(int)):
+        while j < len(ws) and ws.t[j] <= tc:
+            last_by_ctr[int(ws.get("AliveCounter")[j])] = ws.t[j]
+            j += 1
+        ts = last_by_ctr.get(int(ctr))
+        if ts is not None and tc - ts < 0.05:
+            lat.append((tc - ts) * 1e3)
+    if lat:
+        a = np.asarray(lat)
+        res.update(
+            latency_ms_p50=_num(np.percentile(a, 50)),
+            latency_ms_p99=_num(np.percentile(a, 99)),
+            latency_ms_max=_num(a.max()),
+            latency_samples=len(a),
+        )
+    return res
+
+
+def write_json(metrics: dict[str, Any], path: str | Path) -> None:
+    Path(path).write_text(json.dumps(metrics, indent=2, sort_keys=False) + "\n", encoding="utf-8")
+
+
+def table(metrics: dict[str, Any]) -> str:
+    """A short plain-text summary."""
+    r = metrics.get("run", {})
+    lines = []
+
+    def f(v: Any, fmt: str = "{:.3f}") -> str:
+        return "-" if v is None else fmt.format(v)
+
+    lines.append(f"stopping distance   {f(r.get('stopping_distance_m'), '{:.2f} m')}   time {f(r.get('stopping_time_s'), '{:.2f} s')}   from {f(r.get('initial_speed_mps'), '{:.2f} m/s')}")
+    lines.append(f"ideal (oracle)      {f(r.get('ideal_stopping_distance_m'), '{:.2f} m')}   efficiency full stop {f(r.get('efficiency_full'))}")
+    lines.append(f"0.8-0.1 v0 window   {f(r.get('window_distance_m'), '{:.2f} m')}   ideal {f(r.get('ideal_window_distance_m'), '{:.2f} m')}   efficiency {f(r.get('efficiency'))}")
+    lines.append(f"{'wheel':<8}{'slip rms err':>13}{'locks':>7}{'duty TV/s':>11}{'p TV bar/s':>12}")
+    for name, w in metrics.get("wheels", {}).items():
+        lines.append(
+            f"{name:<8}{f(w.get('slip_rms_error'), '{:.4f}'):>13}{w.get('lock_events', '-'):>7}"
+            f"{f(w.get('duty_tv_per_s'), '{:.1f}'):>11}{f(w.get('pressure_tv_bar_per_s'), '{:.0f}'):>12}"
+        )
+    se = metrics.get("speed_estimate")
+    if se:
+        lines.append(f"speed estimate      max error {se['max_relative_error'] * 100:.2f} % ({se['max_abs_error_mps']:.3f} m/s), rms {se['rms_error_mps']:.3f} m/s")
+    ts = metrics.get("timing_stats", {})
+    if "latency_ms_p99" in ts:
+        lines.append(f"latency sensor->cmd p50 {ts['latency_ms_p50']:.3f} ms  p99 {ts['latency_ms_p99']:.3f} ms  late cycles {ts.get('late_cycles', '-')}")
+    if "fault" in metrics:
+        lines.append(f"fault               {metrics['fault']['code']} at {metrics['fault']['time_s']:.3f} s")
+    return "\n".join(lines)
+
+
+def plot(data: LogData, path: str | Path, title: str = "") -> None:
+    """The panels of the paper's Figs. 5-7: speeds, slip and target, pressure, valve duty."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    tr, tw = data["PLANT_TRUTH"], data["PLANT_TRUTH_WHEELS"]
+    phase = tr.get("Phase")
+    b = np.nonzero(phase == 2)[0]
+    t_ref = tr.t[b[0]] if len(b) else tr.t[0]
+    stop = np.nonzero((np.arange(len(tr.t)) > (b[0] if len(b) else 0)) & (tr.get("VehSpeedTrue") <= 0))[0]
+    t_end = tr.t[stop[0]] + 0.3 if len(stop) else tr.t[-1]
+    t_beg = t_ref - 0.3
+
+    def rel(ts: np.ndarray) -> np.ndarray:
+        return ts - t_ref
+
+    fig, ax = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
+    v = tr.get("VehSpeedTrue")
+    ax[0].plot(rel(tr.t), v, "k", lw=1.5, label="drum (vehicle)")
+    vv = np.interp(tw.t, tr.t, v)
+    colors = ("tab:blue", "tab:red")
+    for i, sfx in enumerate(SUFFIX):
+        ax[0].plot(rel(tw.t), vv * (1 + tw.get("SlipTrue" + sfx)), color=colors[i], lw=1, label=f"{WHEELS[i]} wheel")
+    if data.has("ABS_STATUS"):
+        st = data["ABS_STATUS"]
+        ax[0].plot(rel(st.t), st.get("VehSpeedEst"), "k--", lw=0.8, label="estimate")
+    ax[0].set_ylabel("speed [m/s]")
+    ax[0].legend(loc="upper right", fontsize=8)
+    for i, sfx in enumerate(SUFFIX):
+        ax[1].plot(rel(tw.t), tw.get("SlipTrue" + sfx), color=colors[i], lw=1, label=f"{WHEELS[i]} slip")
+        if data.has("ABS_DIAG"):
+            d = data["ABS_DIAG"]
+            ax[1].step(rel(d.t), d.get("TargetSlip" + sfx), where="post", color=colors[i], ls="--", lw=0.8, label=f"{WHEELS[i]} target")
+    ax[1].set_ylabel("slip (braking < 0)")
+    ax[1].set_ylim(-1.05, 0.3)
+    ax[1].legend(loc="lower right", fontsize=8)
+    if data.has("BRAKE_STATUS"):
+        bs = data["BRAKE_STATUS"]
+        ax[2].plot(rel(bs.t), bs.get("MasterCylPressure"), "k", lw=0.8, label="master")
+        for i, sfx in enumerate(SUFFIX):
+            ax[2].plot(rel(bs.t), bs.get("CaliperPressure" + sfx), color=colors[i], lw=1, label=f"{WHEELS[i]} caliper")
+    ax[2].set_ylabel("pressure [bar]")
+    ax[2].legend(loc="upper right", fontsize=8)
+    if data.has("VALVE_CMD"):
+        c = data["VALVE_CMD"]
+        for i, sfx in enumerate(SUFFIX):
+            u = np.where(c.get("Mode" + sfx) > 0.5, (c.get("ApplyDuty" + sfx) - c.get("ReleaseDuty" + sfx)) / 100.0, np.nan)
+            ax[3].step(rel(c.t), u, where="post", color=colors[i], lw=0.8, label=f"{WHEELS[i]} (passive: gap)")
+    ax[3].set_ylabel("valve duty\n(+apply / -release)")
+    ax[3].set_ylim(-1.1, 1.1)
+    ax[3].set_xlabel("time from pedal application [s]")
+    ax[3].legend(loc="upper right", fontsize=8)
+    ax[3].set_xlim(t_beg - t_ref, t_end - t_ref)
+    for a in ax:
+        a.grid(True, alpha=0.3)
+    if title:
+        fig.suptitle(title, fontsize=10)
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
