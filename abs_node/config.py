@@ -44,6 +44,7 @@ class ControllerConfig:
     actuator: ActuatorModel = field(default_factory=ActuatorModel)
     measurement_delay: float = field(0.5, ge=0, le=2, doc="periods the slip measurement trails its sample (0.5: speed averaged over the last period); the minor loop aligns the modelled torque with it (not for the integrator model)")
     slip_filter: float = field(0.5, gt=0, le=1, doc="first-order low-pass factor on the measured slip per period (1: none); its lag (1-a)/a periods is added to measurement_delay")
+    hold_stale: bool = field(True, doc="hold the valves for a period whose wheel speed is a repeat (no new tooth edge), and step on the next fresh sample over the elapsed time")
     wheel_edges_per_rev: int = field(96, ge=0, le=4000, doc="edges per turn the speed sensors time (48 teeth, both flanks); adds half an edge interval to measurement_delay (0: do not)")
     supply_bar: float = field(0.0, ge=0, le=400, doc="pump pressure available to the inlet valves in antispin (0: none)")
 
@@ -88,7 +89,7 @@ class RuleBasedConfig:
 
 @dataclass(frozen=True)
 class SupervisorConfig:
-    max_wheel_accel_mps2: float = field(300.0, gt=0, doc="a wheel-speed step implying more than this (at the rim) is implausible")
+    max_wheel_accel_mps2: float = field(1500.0, gt=0, doc="a wheel-speed step implying more than this at the rim is implausible (a wheel locking under full pedal reaches about 1000 m/s^2)")
     max_wheel_spread: float = field(0.15, gt=0, le=1, doc="relative spread between the wheels allowed when not braking")
     accel_range_g: float = field(2.0, gt=0, doc="|AccelX| above this is out of range")
     accel_stuck_s: float = field(0.25, gt=0, doc="an unchanged accelerometer reading for this long while the wheels decelerate is stuck")

@@ -52,6 +52,8 @@ class WheelControlState:
     phase: int = 0  # rule-based phase
     omega_prev: float = 0.0  # rule-based: wheel speed of the last cycle
     lam_f: float = 0.0  # filtered slip (controller.slip_filter)
+    omega_seen: float = -1.0  # last wheel-speed value received
+    held: int = 0  # periods held since the last fresh slip sample
 
 
 def sat(x: float, lo: float, hi: float) -> float:
@@ -167,18 +169,36 @@ class SlipLaw:
             d += math.pi / (self.teeth * max(omega, 1e-3) * dt)
         return min(d, 3.0)
 
+    def hold(self, st: WheelControlState) -> float:
+        """A period without a new slip sample: hold the valves, the model torque stays."""
+        st.avg_hist.insert(0, st.tbc)
+        del st.avg_hist[4:]
+        st.u = 0.0
+        return 0.0
+
     def step(
-        self, st: WheelControlState, lam: float, lam_t: float, x: float, tb_max: float, dt: float, d: float = 0.0
+        self,
+        st: WheelControlState,
+        lam: float,
+        lam_t: float,
+        x: float,
+        tb_max: float,
+        dt: float,
+        d: float = 0.0,
+        dt_sample: float | None = None,
     ) -> float:
+        """One control step. ``dt`` is the period the duty will act for; ``dt_sample``
+        the time since the last slip sample used (dt unless periods were held)."""
         e = lam - lam_t
+        ds = (lam - st.lam) / (dt_sample or dt)
         if self.law == "robust":
-            w = st.w - (lam - st.lam) / dt - self.kv * e
+            w = st.w - ds - self.kv * e
         elif self.law == "smc":
             w = -self.k * (1.0 if e > 0 else -1.0 if e < 0 else 0.0)
         elif self.law == "smc_minor_loop":
-            w = st.w - (lam - st.lam) / dt - self.k * (1.0 if e > 0 else -1.0 if e < 0 else 0.0)
+            w = st.w - ds - self.k * (1.0 if e > 0 else -1.0 if e < 0 else 0.0)
         else:  # smc_boundary_layer
-            w = st.w - (lam - st.lam) / dt - self.k * sat(e / self.phi, -1.0, 1.0)
+            w = st.w - ds - self.k * sat(e / self.phi, -1.0, 1.0)
         x = max(x, 1e-3)
         tbc = -(x / self.b3_hat) * w
         ga = self.ga_hat

@@ -27,6 +27,7 @@ TX_STATUS = "ABS_STATUS"
 TX_DIAG = ("ABS_DIAG", "ABS_TIMING")
 TX_CMD = "VALVE_CMD"
 SUFFIX = ("_F", "_R")
+MAX_HOLD = 3  # periods a stale wheel speed may hold the valves before the law steps anyway
 CONTROLLER_TYPE = {
     "robust": 0,
     "smc": 1,
@@ -158,6 +159,18 @@ class AbsNode:
                     self.est, rim, vm["AccelX"] * G, pressure, (ctl[0].active, ctl[1].active), pedal, dt
                 )
         v = view.v_est
+        # a bit-identical wheel speed means the sensor saw no new tooth edge (it holds its value)
+        # (checked only where fewer than ~1.5 edges per period are expected; at speed a repeat is chance)
+        epr = cfg.controller.wheel_edges_per_rev
+        new_edge = [
+            omega[i] != ctl[i].omega_seen
+            or epr * omega[i] * dt > 1.5 * 6.283185307179586
+            or not cfg.controller.hold_stale
+            for i in range(2)
+        ] if fresh else [False, False]
+        if fresh:
+            for i in range(2):
+                ctl[i].omega_seen = omega[i]
         act = cfg.activation
         alpha = cfg.controller.slip_filter
         pmc = bs["MasterCylPressure"]
@@ -192,7 +205,7 @@ class AbsNode:
             if c.active:
                 if cfg.controller.law == "rule_based":
                     u = self.rule.step(c, lam, omega[i], radii[i], dt)
-                else:
+                elif new_edge[i] or c.held >= MAX_HOLD:
                     if c.mode == BRAKE:
                         tb_max = wp.brake_gain_nm_per_bar * pmc
                         target = wp.target_slip
@@ -200,7 +213,12 @@ class AbsNode:
                         tb_max = wp.brake_gain_nm_per_bar * cfg.controller.supply_bar
                         target = wp.spin_target_slip
                     x = self.law.gain_x(c, x1, x2, lam)
-                    u = self.law.step(c, lam, target, x, tb_max, dt, self.law.measurement_delay(omega[i], dt))
+                    d = self.law.measurement_delay(omega[i], dt)
+                    u = self.law.step(c, lam, target, x, tb_max, dt, d, (c.held + 1) * dt)
+                    c.held = 0
+                else:  # the wheel speed did not change: no tooth edge since the last frame
+                    u = self.law.hold(c)
+                    c.held += 1
                 view.u[i] = u
             else:
                 view.u[i] = 0.0

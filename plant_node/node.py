@@ -89,7 +89,7 @@ class PlantNode:
         cell = self.cell
         t = cell.cycle_time
         self.oracle.update(t, float(cell.S[core.V]), float(cell.S[core.X]), cell.pedal_applied())
-        names = frames_due(cell.k, self.scenario.period_ms, self.cycle_ms)
+        names = frames_due(cell.k, self.scenario.period_ms, self.cycle_ms, final=cell.finished())
         if self.lockstep:
             names.append("SIM_TIME")
         out = []

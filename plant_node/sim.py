@@ -545,13 +545,14 @@ def window_distance(t: np.ndarray, v: np.ndarray, x: np.ndarray, v0: float) -> f
 Controller = Callable[[dict[str, dict[str, float]], float], "ValveCommand | None"]
 
 
-def frames_due(k: int, period_ms: float, cycle_ms: dict[str, int]) -> list[str]:
-    """Names of the plant's cyclic frames due in cycle ``k``, in send order (trigger last)."""
+def frames_due(k: int, period_ms: float, cycle_ms: dict[str, int], final: bool = False) -> list[str]:
+    """Names of the plant's cyclic frames due in cycle ``k``, in send order (trigger last);
+    the final cycle of a run sends every frame, so the log ends with the final state."""
     order = ("PLANT_INFO", "PLANT_TRUTH", "PLANT_TRUTH_WHEELS", "BRAKE_STATUS", "VEHICLE_MOTION", "WHEEL_SPEEDS")
     out = []
     for name in order:
         every = max(1, round(cycle_ms[name] / period_ms))
-        if k % every == 0:
+        if final or k % every == 0:
             out.append(name)
     return out
 
@@ -600,7 +601,7 @@ def simulate(
         oracle.update(t, float(cell.S[core.V]), float(cell.S[core.X]), cell.pedal_applied())
         if rec.t_pedal is None and oracle.v0 is not None:
             rec.t_pedal = t
-        frames = {n: sensor_signals(cell, n, oracle) for n in frames_due(cell.k, scenario.period_ms, cycles)}
+        frames = {n: sensor_signals(cell, n, oracle) for n in frames_due(cell.k, scenario.period_ms, cycles, cell.finished())}
         rec.t.append(t)
         rec.v.append(float(cell.S[core.V]))
         rec.x.append(float(cell.S[core.X]))

@@ -1,0 +1,8 @@
+description: "Paper Fig. 7: dry drum, target slip 0.1, control period 15 ms: still good"
+period_ms: 15.0
+initial_speed_mps: 17.88
+pedal: {apply_at_s: 1.5, ramp_s: 0.05}
+surfaces: {front: dry_drum, rear: dry_drum}
+controller:
+  front: {target_slip: -0.10}
+  rear: {target_slip: -0.10}

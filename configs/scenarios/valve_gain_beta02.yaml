@@ -1,0 +1,7 @@
+description: "Slow valves: orifices at a quarter of their size, so beta = ga/ga_hat is about 0.2"
+period_ms: 5.0
+initial_speed_mps: 17.88
+pedal: {apply_at_s: 1.5, ramp_s: 0.05}
+surfaces: {front: dry_drum, rear: dry_drum}
+plant:
+  hydraulics: {apply_coeff: 50.0, release_coeff: 45.0}
