@@ -11,7 +11,7 @@ from abs_node.config import LAWS
 
 from .. import report
 from ..logdata import read_log
-from ..runner import run_scenario
+from ..runner import resolved_configs, run_scenario
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
@@ -31,6 +31,7 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
 def _do(args: argparse.Namespace) -> int:
     out = Path(args.out)
     fmt = args.log_format.lstrip(".")
+    resolved_configs(args.scenario, args.plant_config, args.abs_config, args.law)  # fail before anything starts
     print(f"abs-testcell: {args.scenario} ({'real time' if args.realtime else 'lock-step'}) -> {out}", file=sys.stderr)
     res = run_scenario(
         args.scenario,

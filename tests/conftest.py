@@ -1,0 +1,48 @@
+"""Shared fixtures: a private udp_multicast port per test, the contract, helpers for processes."""
+
+from __future__ import annotations
+
+import os
+import random
+import subprocess
+import sys
+from pathlib import Path
+
+import pytest
+
+from abs_common.bus import socketcan_available
+from abs_common.dbc import load_contract
+
+ROOT = Path(__file__).resolve().parents[1]
+PEERS = Path(__file__).resolve().parent / "peers"
+
+
+@pytest.fixture(scope="session")
+def contract():
+    return load_contract()
+
+
+@pytest.fixture
+def udp_port() -> int:
+    """A udp_multicast port of this test's own, so parallel runs do not hear each other."""
+    return random.Random(os.getpid() * 7919 + random.getrandbits(16)).randint(40000, 60000)
+
+
+@pytest.fixture
+def vcan() -> str:
+    """The vcan0 interface; the test fails (it does not skip) where there is none, because
+    tests marked vcan only run where one exists (directly or inside the CI's VM)."""
+    if not socketcan_available("vcan0"):
+        pytest.fail("no vcan0 here: run the vcan tests with scripts/vcan-tests.sh")
+    return "vcan0"
+
+
+def run_py(args: list[str], timeout: float = 120, env: dict | None = None, **kw) -> subprocess.CompletedProcess:
+    e = dict(os.environ)
+    e.update(env or {})
+    return subprocess.run([sys.executable, *args], capture_output=True, text=True, timeout=timeout, env=e, cwd=ROOT, **kw)
+
+
+def pytest_collection_modifyitems(config, items):
+    # where a vcan0 exists, nothing to do; elsewhere `-m vcan` is run by scripts/vcan-tests.sh in a VM
+    return
