@@ -62,8 +62,8 @@ class ControllerConfig:
 
 @dataclass(frozen=True)
 class ActivationConfig:
-    slip_fraction: float = field(0.7, gt=0, le=1.5, doc="control starts once |slip| exceeds this fraction of |target|")
-    wheel_decel_g: float = field(1.6, gt=0, le=20, doc="or once the wheel decelerates faster than this (braking)")
+    slip_fraction: float = field(0.5, gt=0, le=1.5, doc="control starts once |slip| exceeds this fraction of |target|")
+    wheel_decel_g: float = field(4.0, gt=0, le=50, doc="or once the wheel (rim) decelerates faster than this (braking)")
     min_speed_mps: float = field(2.0, ge=0, le=20, doc="control ends below this vehicle speed")
     antispin: bool = field(True, doc="allow antispin control when the pedal is off")
 

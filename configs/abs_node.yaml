@@ -31,8 +31,8 @@ controller:
   supply_bar: 0.0           # pump pressure for antispin (0: antispin off)
 
 activation:
-  slip_fraction: 0.7
-  wheel_decel_g: 1.6
+  slip_fraction: 0.5
+  wheel_decel_g: 4.0
   min_speed_mps: 2.0
   antispin: true
 

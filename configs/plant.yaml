@@ -22,8 +22,8 @@ rear:
   surface: dry_drum
 hydraulics:
   master_max_bar: 120.0
-  apply_coeff: 200.0        # bar/s per sqrt(bar)
-  release_coeff: 150.0
+  apply_coeff: 180.0        # bar/s per sqrt(bar)
+  release_coeff: 190.0
   check_valve_coeff: 300.0
   laminar_bar: 0.5
   valve_bandwidth_hz: 40.0

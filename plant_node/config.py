@@ -76,8 +76,8 @@ class WheelConfig:
 class HydraulicsConfig:
     reservoir_bar: float = field(0.0, ge=0, le=10)
     master_max_bar: float = field(120.0, gt=0, le=400, doc="master-cylinder pressure with the pedal fully applied")
-    apply_coeff: float = field(200.0, gt=0, doc="inlet orifice, bar/s per sqrt(bar) of pressure difference")
-    release_coeff: float = field(150.0, gt=0, doc="outlet orifice, bar/s per sqrt(bar)")
+    apply_coeff: float = field(180.0, gt=0, doc="inlet orifice, bar/s per sqrt(bar) of pressure difference")
+    release_coeff: float = field(190.0, gt=0, doc="outlet orifice, bar/s per sqrt(bar)")
     check_valve_coeff: float = field(300.0, ge=0, doc="inlet check valve back to the master cylinder, bar/s per sqrt(bar)")
     laminar_bar: float = field(0.5, gt=0, le=10, doc="pressure difference below which orifice flow turns laminar (linear)")
     valve_bandwidth_hz: float = field(40.0, gt=1, lt=50, doc="solenoid first-order lag bandwidth (the paper: under 50 Hz)")

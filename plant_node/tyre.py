@@ -92,11 +92,13 @@ def _peak(model: int, p: tuple[float, float, float, float]) -> tuple[float, floa
 PRESETS: dict[str, Surface] = {
     s.name: s
     for s in (
-        # The paper's test cell (Tan & Tomizuka 1990): dry drum, peak mu 0.60 at slip 0.10,
-        # locked-wheel mu 0.41; wet (water-sprayed) drum, peak mu 0.104 at slip 0.11, nearly flat.
-        Surface("dry_drum", "burckhardt", (0.625, 50.0, 0.211, 0.0)),
+        # The paper's test cell (Tan & Tomizuka 1990). Dry drum: peak mu 0.60 at slip 0.10,
+        # 0.48 at slip 0.3, 0.41 locked (magic formula; the Burckhardt fit has the same peak and
+        # lock but a straight, shallower decline). Wet (water-sprayed) drum: peak mu 0.104 at
+        # slip 0.11, nearly flat, like ice.
+        Surface("dry_drum", "magic_formula", (11.5, 1.55, 0.6, -1.62)),
+        Surface("dry_drum_burckhardt", "burckhardt", (0.625, 50.0, 0.211, 0.0)),
         Surface("wet_drum", "burckhardt", (0.105, 60.0, 0.010, 0.0)),
-        Surface("dry_drum_mf", "magic_formula", (12.5, 1.56, 0.6, -0.88)),
         # Burckhardt's published road set
         Surface("dry_asphalt", "burckhardt", (1.2801, 23.99, 0.52, 0.0)),
         Surface("wet_asphalt", "burckhardt", (0.857, 33.822, 0.347, 0.0)),
