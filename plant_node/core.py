@@ -325,3 +325,25 @@ def kinetic_energy(S: np.ndarray, Q: np.ndarray) -> float:
     for i in range(2):
         e += 0.5 * Q[QW + i * QW_N + QW_J] * S[W + i] ** 2
     return float(e)
+
+
+def warm_up() -> None:
+    """Compile (or load from numba's cache) the kernel before any real-time loop starts."""
+    S = np.zeros(NS)
+    Q = np.zeros(NQ)
+    Q[Q_M] = 750.0
+    Q[Q_PWM_T] = 0.005
+    Q[Q_LAMINAR] = 0.5
+    Q[Q_PED_T1] = math.inf
+    for i in range(2):
+        b = QW + i * QW_N
+        Q[b + QW_R] = 0.3
+        Q[b + QW_J] = 0.7
+        Q[b + QW_N_LOAD] = 4000.0
+        Q[b + QW_P1 : b + QW_P1 + 3] = (0.6, 50.0, 0.2)
+    S[V] = 10.0
+    S[W] = S[W + 1] = 10.0 / 0.3
+    S[NEXT_EDGE] = S[NEXT_EDGE + 1] = 0.1
+    C = np.zeros(NC)
+    C[C_PASSIVE] = C[3 + C_PASSIVE] = 1.0
+    advance(S, Q, C, np.full((2, 4), 0.1), 3, 1e-4)

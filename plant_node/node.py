@@ -79,6 +79,7 @@ class PlantNode:
         self.cmd_id = self.contract.message("VALVE_CMD").frame_id
         self.stats = PlantStats()
         self._frozen: dict[str, int] = {}
+        core.warm_up()
 
     @property
     def period_s(self) -> float:
