@@ -30,6 +30,8 @@ class EstimatorState:
     a_prev: float = 0.0  # last accelerometer reading, m/s^2
     initialized: bool = False
     uncorrected_s: float = 0.0
+    free_s: float = 0.0  # time the wheels have rolled free (corrections made)
+    bias_avg: float = 0.0  # running mean of the learned bias, used while no wheel rolls free
     confidence: float = 0.0  # 0..100 %
     corrected: bool = False
     rim_prev: tuple[float, float] = (0.0, 0.0)
@@ -39,7 +41,8 @@ class EstimatorState:
 class SpeedEstimator:
     def __init__(self, cfg: AbsConfig) -> None:
         e = cfg.estimator
-        self.tau = e.accel_lag_ms / 1000.0
+        # the sensor's first-order lag, plus half a period: AccelX is the mean over the last period
+        self.tau = e.accel_lag_ms / 1000.0 + 0.5 * cfg.dt
         self.kc = e.correction_gain
         self.kb = e.bias_gain
         self.free_bar = e.free_rolling_bar
@@ -68,8 +71,9 @@ class SpeedEstimator:
         )
         st.rim_acc = ra  # type: ignore[assignment]
         st.rim_prev = rim
-        a = accel_mps2 - st.bias
-        a_prev = st.a_prev - st.bias
+        bias = st.bias if st.corrected or st.free_s < 0.5 else st.bias_avg
+        a = accel_mps2 - bias
+        a_prev = st.a_prev - bias
         # trapezoidal integral of the measured acceleration, plus tau times its change:
         # the integral of a first-order-lagged signal trails the true one by tau * a
         v_pred = st.v + 0.5 * (a + a_prev) * dt + self.tau * (accel_mps2 - st.a_prev)
@@ -96,6 +100,13 @@ class SpeedEstimator:
             else:
                 st.v = v_pred + self.kc * err
                 st.bias = max(-self.bias_limit, min(self.bias_limit, st.bias - self.kb * err))
+            st.free_s += dt
+            # the observer's bias follows the wheel-speed noise; its running mean (time constant
+            # 1 s, after it has converged) is what the accelerometer-only integration uses
+            if st.free_s > 0.5:
+                st.bias_avg += (st.bias - st.bias_avg) * min(1.0, dt / min(1.0, st.free_s - 0.5 + dt))
+            else:
+                st.bias_avg = st.bias
             st.uncorrected_s = 0.0
             st.corrected = True
         else:

@@ -43,6 +43,7 @@ class Recorder(can.Listener):
         self.plant_ids = {m.frame_id for m in contract.sent_by("PLANT")}
         self.sim = contract.message("SIM_TIME")
         self.truth = contract.message("PLANT_TRUTH")
+        self.pstate = contract.message("PLANT_STATE")
         self.status = contract.message("ABS_STATUS")
         self.states = self.status.signals["State"].choices
         self.buf: list[can.Message] = []
@@ -72,8 +73,10 @@ class Recorder(can.Listener):
         try:
             if msg.arbitration_id == self.truth.frame_id and len(msg.data) == self.truth.dlc:
                 d = self.truth.cantools_message.decode(msg.data, decode_choices=False)
-                self.progress.sim_time = float(d["SimTime"])
                 self.progress.speed = float(d["VehSpeedTrue"])
+            elif msg.arbitration_id == self.pstate.frame_id and len(msg.data) == self.pstate.dlc:
+                d = self.pstate.cantools_message.decode(msg.data, decode_choices=False)
+                self.progress.sim_time = float(d["SimTime"])
             elif msg.arbitration_id == self.status.frame_id and len(msg.data) == self.status.dlc:
                 d = self.status.cantools_message.decode(msg.data, decode_choices=False)
                 self.progress.abs_state = self.states.get(int(d["State"]), "?")

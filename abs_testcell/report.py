@@ -77,6 +77,14 @@ def _crossing_x(v: np.ndarray, x: np.ndarray, level: float) -> float | None:
     return float(x[i - 1] + f * (x[i] - x[i - 1]))
 
 
+def distance(tr: Any) -> np.ndarray:
+    """Drum distance at each PLANT_TRUTH sample: the trapezoidal integral of VehSpeedTrue
+    (exact for the piecewise-linear speed of a braking drum)."""
+    v = tr.get("VehSpeedTrue")
+    dx = 0.5 * (v[1:] + v[:-1]) * np.diff(tr.t)
+    return np.concatenate([[0.0], np.cumsum(dx)])
+
+
 def _num(x: Any) -> Any:
     if isinstance(x, (np.floating, float)):
         return None if not math.isfinite(float(x)) else round(float(x), 6)
@@ -92,10 +100,10 @@ def compute(data: LogData, contract: Contract | None = None) -> dict[str, Any]:
     lockstep = data.has("SIM_TIME")
     out["timing"] = "lock-step (simulation timestamps)" if lockstep else "real time (receive timestamps)"
     tr = data["PLANT_TRUTH"]
-    tw = data["PLANT_TRUTH_WHEELS"]
+    tw = tr  # per-wheel truth rides in the same frame
     t = tr.t
     v = tr.get("VehSpeedTrue")
-    x = np.interp(t, tw.t, tw.get("Distance"))
+    x = distance(tr)
     phase = tr.get("Phase")
     braking_idx = np.nonzero(phase == 2)[0]
     run: dict[str, Any] = {"t_start_s": _num(t[0]), "duration_s": _num(t[-1] - t[0])}
@@ -206,7 +214,7 @@ def compute(data: LogData, contract: Contract | None = None) -> dict[str, Any]:
             }
     # ---- latency and deadlines
     out["timing_stats"] = _latency(data, lockstep)
-    out["run"]["lost_commands"] = int(tw.get("LostCommands")[-1])
+    out["run"]["lost_commands"] = int(tr.get("LostCommands")[-1])
     return out
 
 
@@ -280,7 +288,7 @@ def plot(data: LogData, path: str | Path, title: str = "") -> None:
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    tr, tw = data["PLANT_TRUTH"], data["PLANT_TRUTH_WHEELS"]
+    tr = tw = data["PLANT_TRUTH"]
     phase = tr.get("Phase")
     b = np.nonzero(phase == 2)[0]
     t_ref = tr.t[b[0]] if len(b) else tr.t[0]

@@ -10,14 +10,14 @@ front:
   normal_load_n: 4400.0
   radius_m: 0.30
   inertia_kgm2: 0.714       # b3 = 1/Jw = 1.4
-  viscous_nms: 0.2
+  viscous_nms: 0.05
   brake_gain_nm_per_bar: 12.0
   surface: dry_drum
 rear:
   normal_load_n: 2900.0
   radius_m: 0.30
   inertia_kgm2: 0.714
-  viscous_nms: 0.2
+  viscous_nms: 0.05
   brake_gain_nm_per_bar: 7.0
   surface: dry_drum
 hydraulics:
@@ -31,7 +31,7 @@ hydraulics:
   failsafe_cycles: 3
 sensors:
   wheel_speed: {teeth: 48, edges_per_tooth: 2, tooth_error_rms: 0.002, jitter_us: 2.0}
-  accel: {noise_g_rms: 0.005, bias_g: 0.0, resolution_g: 0.001, bandwidth_hz: 30.0, range_g: 3.0}
+  accel: {noise_g_rms: 0.002, bias_g: 0.0, resolution_g: 0.001, bandwidth_hz: 30.0, range_g: 3.0}
   drum_noise_mps_rms: 0.002
   pressure_noise_bar_rms: 0.05
 substep_ms: 0.1

@@ -61,7 +61,7 @@ class WheelConfig:
     normal_load_n: float = field(4400.0, gt=0, le=50000, doc="force pressing the wheel on the drum")
     radius_m: float = field(0.30, gt=0.05, le=1.0, doc="rolling radius Rw")
     inertia_kgm2: float = field(0.714, gt=0, le=20, doc="wheel inertia Jw (b3 = 1/Jw = 1.4 as the paper's b3_hat)")
-    viscous_nms: float = field(0.2, ge=0, doc="viscous friction, N m per rad/s")
+    viscous_nms: float = field(0.05, ge=0, doc="viscous friction (bearings, pad drag), N m per rad/s")
     brake_gain_nm_per_bar: float = field(12.0, gt=0, le=200, doc="brake torque per caliper pressure")
     surface: SurfaceRef = field("dry_drum", doc="preset name or {model, params}")
 
@@ -96,7 +96,7 @@ class WheelSpeedSensorConfig:
 
 @dataclass(frozen=True)
 class AccelSensorConfig:
-    noise_g_rms: float = field(0.005, ge=0, le=1)
+    noise_g_rms: float = field(0.002, ge=0, le=1, doc="white noise per sample (automotive MEMS: about 1-2 mg at 100 Hz)")
     bias_g: float = field(0.0, ge=-1, le=1)
     resolution_g: float = field(0.001, ge=0, le=0.1)
     bandwidth_hz: float = field(30.0, gt=0, le=1000)

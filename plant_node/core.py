@@ -74,6 +74,8 @@ MU = 30  # friction coefficient transmitted: MU + i (signed, + drives the wheel 
 SLIP = 32  # slip in the paper's sign: SLIP + i
 TB = 34  # brake torque: TB + i, N m
 LOCKED = 36  # 1 while the wheel is held at rest by the brake: LOCKED + i
+ACC_SUM = 38  # sum of ACC_F over the sub-steps since the accelerometer was last read
+ACC_N = 39  # number of sub-steps in ACC_SUM
 NS = 40
 
 # ---- parameters Q --------------------------------------------------------
@@ -315,6 +317,8 @@ def advance(S: np.ndarray, Q: np.ndarray, C: np.ndarray, pitch: np.ndarray, n: i
         acc = dv / h
         S[ACC] = acc
         S[ACC_F] += (acc - S[ACC_F]) * acc_a
+        S[ACC_SUM] += S[ACC_F]
+        S[ACC_N] += 1.0
         S[V] = v_new
         S[X] += 0.5 * (v + v_new) * h
         S[T] = t + h

@@ -35,7 +35,7 @@ from .sim import OracleTracker, TestCell, ValveCommand, frames_due, sensor_signa
 
 log = logging.getLogger(__name__)
 
-TX = ("PLANT_INFO", "PLANT_TRUTH", "PLANT_TRUTH_WHEELS", "BRAKE_STATUS", "VEHICLE_MOTION", "WHEEL_SPEEDS", "SIM_TIME")
+TX = ("PLANT_INFO", "PLANT_STATE", "PLANT_TRUTH", "BRAKE_STATUS", "VEHICLE_MOTION", "WHEEL_SPEEDS", "SIM_TIME")
 SENSOR_FRAMES = ("BRAKE_STATUS", "VEHICLE_MOTION", "WHEEL_SPEEDS")
 
 

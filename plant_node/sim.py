@@ -290,7 +290,12 @@ class TestCell:
 
     def vehicle_motion(self) -> dict[str, float]:
         ac = self.plant.sensors.accel
-        a = float(self.S[core.ACC_F]) / G + ac.bias_g
+        # the sensor oversamples and averages over the period (no aliasing of the PWM ripple)
+        n = self.S[core.ACC_N]
+        a_mean = float(self.S[core.ACC_SUM] / n) if n > 0 else float(self.S[core.ACC_F])
+        self.S[core.ACC_SUM] = 0.0
+        self.S[core.ACC_N] = 0.0
+        a = a_mean / G + ac.bias_g
         for f in self.faults("accel_bias_jump"):
             a += f.value
         if ac.noise_g_rms > 0:
@@ -354,19 +359,16 @@ class TestCell:
     def truth(self) -> dict[str, float]:
         return {
             "Phase": self.phase(),
-            "SimTime": self.cycle_time,
             "VehSpeedTrue": float(self.S[core.V]),
-            "ValveFailsafe_F": 1 if self.failsafe else 0,
-            "ValveFailsafe_R": 1 if self.failsafe else 0,
-        }
-
-    def truth_wheels(self) -> dict[str, float]:
-        return {
             "SlipTrue_F": self.true_slip(0),
             "SlipTrue_R": self.true_slip(1),
-            "Distance": float(self.S[core.X]),
-            "LostCommands": min(255, self.lost_commands),
+            "ValveFailsafe_F": 1 if self.failsafe else 0,
+            "ValveFailsafe_R": 1 if self.failsafe else 0,
+            "LostCommands": min(63, self.lost_commands),
         }
+
+    def state(self) -> dict[str, float]:
+        return {"SimTime": self.cycle_time, "Distance": float(self.S[core.X])}
 
     def info(self, oracle: "OracleTracker | None") -> dict[str, float]:
         stop = None if oracle is None else oracle.stop_distance
@@ -548,7 +550,7 @@ Controller = Callable[[dict[str, dict[str, float]], float], "ValveCommand | None
 def frames_due(k: int, period_ms: float, cycle_ms: dict[str, int], final: bool = False) -> list[str]:
     """Names of the plant's cyclic frames due in cycle ``k``, in send order (trigger last);
     the final cycle of a run sends every frame, so the log ends with the final state."""
-    order = ("PLANT_INFO", "PLANT_TRUTH", "PLANT_TRUTH_WHEELS", "BRAKE_STATUS", "VEHICLE_MOTION", "WHEEL_SPEEDS")
+    order = ("PLANT_INFO", "PLANT_STATE", "PLANT_TRUTH", "BRAKE_STATUS", "VEHICLE_MOTION", "WHEEL_SPEEDS")
     out = []
     for name in order:
         every = max(1, round(cycle_ms[name] / period_ms))
@@ -566,8 +568,8 @@ def sensor_signals(cell: TestCell, name: str, oracle: OracleTracker | None = Non
         return cell.brake_status()
     if name == "PLANT_TRUTH":
         return cell.truth()
-    if name == "PLANT_TRUTH_WHEELS":
-        return cell.truth_wheels()
+    if name == "PLANT_STATE":
+        return cell.state()
     if name == "PLANT_INFO":
         return cell.info(oracle)
     raise KeyError(name)
@@ -576,9 +578,9 @@ def sensor_signals(cell: TestCell, name: str, oracle: OracleTracker | None = Non
 DEFAULT_CYCLES = {
     "WHEEL_SPEEDS": 5,
     "VEHICLE_MOTION": 5,
-    "BRAKE_STATUS": 10,
+    "BRAKE_STATUS": 5,
     "PLANT_TRUTH": 10,
-    "PLANT_TRUTH_WHEELS": 10,
+    "PLANT_STATE": 100,
     "PLANT_INFO": 100,
 }
 

@@ -51,8 +51,8 @@ def test_required_signals_and_resolutions(contract):
     st = contract.message("ABS_STATUS").signals
     assert {"State", "Active_F", "Active_R", "VehSpeedEst", "Slip_F", "Slip_R", "FaultCode"} <= st.keys()
     assert {"TargetSlip_F", "TargetSlip_R"} <= contract.message("ABS_DIAG").signals.keys()
-    assert {"SimTime", "VehSpeedTrue"} <= contract.message("PLANT_TRUTH").signals.keys()
-    assert {"SlipTrue_F", "SlipTrue_R"} <= contract.message("PLANT_TRUTH_WHEELS").signals.keys()
+    assert {"VehSpeedTrue", "SlipTrue_F", "SlipTrue_R"} <= contract.message("PLANT_TRUTH").signals.keys()
+    assert {"SimTime", "Distance"} <= contract.message("PLANT_STATE").signals.keys()
     assert {"PedalSwitch", "MasterCylPressure", "CaliperPressure_F", "CaliperPressure_R"} <= contract.message("BRAKE_STATUS").signals.keys()
 
 

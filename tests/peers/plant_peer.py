@@ -32,7 +32,7 @@ def main() -> None:
     args = a.parse_args()
     bus, _ = open_bus(BusSpec(args.interface, args.channel, None, {"port": args.port} if args.port else {}))
     c = load_contract()
-    rx = ["WHEEL_SPEEDS", "VEHICLE_MOTION", "BRAKE_STATUS", "PLANT_TRUTH", "PLANT_TRUTH_WHEELS", "PLANT_INFO", "SIM_TIME"]
+    rx = ["WHEEL_SPEEDS", "VEHICLE_MOTION", "BRAKE_STATUS", "PLANT_TRUTH", "PLANT_STATE", "PLANT_INFO", "SIM_TIME"]
     par = Parser(c, rx, timeout_cycles=1000)
     enc = Encoder(c, ["VALVE_CMD"])
     by_id = {c.message(n).frame_id: n for n in rx}

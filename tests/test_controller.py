@@ -1,0 +1,155 @@
+"""The closed-loop theory of the paper, checked on the controller's own code.
+
+The plant here is the paper's linear discrete model,
+    lam(k+1) = lam(k) + dt*D2(k) - dt*(b3/x1)*Tb(k),
+with the valve an integrator of gain ga (the torque reaches the commanded value
+within the period), so beta = (b3*ga)/(b3_hat*ga_hat).
+"""
+
+from __future__ import annotations
+
+import numpy as np
+import pytest
+
+from abs_node.control import SlipLaw, WheelControlState
+from abs_node.design import eq13b_bound, eq15_kv_dt, error_sum, optimal_kv_dt
+
+DT = 0.005
+X1 = 60.0
+B3_HAT, GA_HAT = 1.4, 20.0
+
+
+def law(kv_dt: float, model: str = "integrator", law_name: str = "robust", k: float = 25.0, phi: float = 0.05,
+        ga_hat: float = GA_HAT) -> SlipLaw:
+    return SlipLaw.from_params(
+        law=law_name, b3_hat=B3_HAT, ga_hat_nm_per_ms=ga_hat, kv=kv_dt / DT, smc_gain=k, boundary_layer=phi,
+        model=model, lag_ms=4.0, dt=DT, measurement_delay=0.0, edges_per_rev=0,
+    )
+
+
+def closed_loop(beta, kv_dt, n=200, e0=1e-6, d_steps=None, target=-0.1, tb_max=1e9, law_name="robust", ga_hat=GA_HAT):
+    """Error sequence lam - lamT of the linear loop. ``d_steps``: change of D2 per period (1/s).
+    A large ``ga_hat`` keeps the duty far from saturation (the loop stays linear)."""
+    ctl = law(kv_dt, law_name=law_name, ga_hat=ga_hat)
+    st = WheelControlState()
+    tb = 800.0
+    ctl.enter(st, 0, target, X1, tb)
+    b3 = B3_HAT  # the mismatch is carried by ga
+    ga = beta * ga_hat * 1000.0
+    d = (b3 / X1) * tb
+    lam = target + e0
+    out = []
+    for k in range(n):
+        u = ctl.step(st, lam, target, X1, tb_max, DT)
+        tb = tb + ga * DT * u
+        if d_steps is not None:
+            d += d_steps[k]
+        lam = lam + DT * d - DT * (b3 / X1) * tb
+        out.append(lam - target)
+    return np.array(out), st, ctl
+
+
+def fitted_poles(e):
+    # e(k+2) = a e(k+1) + c e(k)  ->  z^2 - a z - c
+    A = np.column_stack([e[1:-1], e[:-2]])
+    a, c = np.linalg.lstsq(A, e[2:], rcond=None)[0]
+    return np.sort_complex(np.roots([1.0, -a, -c]))
+
+
+@pytest.mark.parametrize("beta,kv_dt", [(0.3, 0.5), (0.5, 1.25), (1.5, 0.3), (0.8, 0.2)])
+def test_simulated_poles_match_eq12(beta, kv_dt):
+    e, _, _ = closed_loop(beta, kv_dt, n=40, e0=1e-5)
+    e = e[:25]
+    expected = np.sort_complex(np.roots([1.0, -((2 - beta) - kv_dt * beta), 1 - beta]))
+    assert np.allclose(fitted_poles(e), expected, atol=1e-4), (fitted_poles(e), expected)
+
+
+def diverges(beta, kv_dt):
+    e, _, _ = closed_loop(beta, kv_dt, n=1500, e0=1e-6, ga_hat=1e6)
+    return np.abs(e[-100:]).max() > 1e-6  # a stable loop has decayed far below the initial error
+
+
+def bisect(f, lo, hi, iters=30):
+    """f(lo) stable, f(hi) unstable -> the boundary."""
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if not f(mid) else (lo, mid)
+    return 0.5 * (lo + hi)
+
+
+def test_stability_boundary_beta_2():
+    b = bisect(lambda beta: diverges(beta, 0.01), 1.5, 2.5)
+    assert b == pytest.approx(4 / (2 + 0.01), rel=0.02)  # Eq. 13b at kv*dt = 0.01, which tends to 2
+    assert b == pytest.approx(2.0, rel=0.02)
+
+
+@pytest.mark.parametrize("beta", [0.5, 1.0, 1.2, 1.6])
+def test_stability_boundary_kv(beta):
+    k = bisect(lambda kv: diverges(beta, kv), 0.01, 8.0)
+    assert k == pytest.approx(eq13b_bound(beta), rel=0.02)
+
+
+@pytest.mark.parametrize("beta", [0.5, 1.0, 1.5])
+def test_error_bound_eq16(beta):
+    kv = eq15_kv_dt(beta)
+    rng = np.random.default_rng(1)
+    db = 0.5  # D2 changes by at most 0.5 1/s per period
+    steps = rng.choice([-db, db], size=400)
+    e, _, _ = closed_loop(beta, kv, n=400, e0=0.0, d_steps=steps, ga_hat=1e6)
+    bound = DT * db / beta if beta <= 1 else DT * db / (2 - beta)
+    assert np.abs(e).max() <= bound * (1 + 1e-6)
+    # the design's numerical criterion reproduces Eq. 16 for the paper's loop
+    assert error_sum("integrator", 0.0, 0.0, 1.2, eq15_kv_dt(1.2), DT) == pytest.approx(1 / (2 - 1.2), rel=1e-3)
+
+
+def test_zero_steady_state_error_under_constant_disturbance():
+    steps = np.zeros(300)
+    steps[10] = 5.0  # D2 steps once and stays
+    e, _, _ = closed_loop(0.7, 0.8, n=300, e0=0.0, d_steps=steps)
+    assert abs(e[11]) > 1e-3
+    assert abs(e[-1]) < 1e-9
+
+
+def test_anti_windup_keeps_w_consistent_and_recovers_fast():
+    # the pedal allows only 300 N m while the target needs 800: saturated for 100 periods
+    ctl = law(0.5)
+    st = WheelControlState()
+    ctl.enter(st, 0, -0.1, X1, 300.0)
+    b3, ga = B3_HAT, GA_HAT * 1000.0
+    d = (b3 / X1) * 800.0
+    lam, tb = -0.05, 300.0
+    for k in range(160):
+        tb_max = 300.0 if k < 100 else 2000.0
+        u = ctl.step(st, lam, -0.1, X1, tb_max, DT)
+        tb = min(tb_max, max(0.0, tb + ga * DT * u))
+        lam = max(-1.0, min(0.0, lam + DT * d - DT * (b3 / X1) * tb))
+        assert st.tbc <= tb_max + 1e-9
+        assert st.w == pytest.approx(-(B3_HAT / X1) * st.tbc)  # w is the torque really commanded
+        if k == 99:
+            assert st.tbc == pytest.approx(300.0)
+    assert abs(lam + 0.1) < 0.005  # tracking again within 60 periods of the ceiling lifting
+
+
+def test_optimal_kv_for_modelled_loops_is_stable_and_smaller():
+    for model in ("integrator_ramp", "integrator_lag"):
+        k = optimal_kv_dt(model, 4.0, 1.5, 1.2, DT)
+        assert 0 < k < eq15_kv_dt(1.2)
+        assert np.isfinite(error_sum(model, 4.0, 1.5, 1.2, k, DT))
+
+
+def test_sliding_mode_chatters_linear_law_does_not():
+    """On the linear plant at equilibrium, sgn() makes the command switch every period."""
+    e_r, st_r, _ = closed_loop(0.8, 0.5, n=200, e0=1e-3)
+    signs = []
+    ctl = law(0.5, law_name="smc")
+    st = WheelControlState()
+    ctl.enter(st, 0, -0.1, X1, 800.0)
+    lam, tb, d = -0.1 + 1e-3, 800.0, (B3_HAT / X1) * 800.0
+    for _ in range(200):
+        u = ctl.step(st, lam, -0.1, X1, 1e9, DT)
+        signs.append(np.sign(u))
+        tb += 0.8 * GA_HAT * 1000 * DT * u
+        lam = lam + DT * d - DT * (B3_HAT / X1) * tb
+    flips = np.sum(np.abs(np.diff(signs[100:])) > 0)
+    assert flips > 30  # keeps switching around the surface
+    assert abs(e_r[-1]) < 1e-9  # the robust law settles
