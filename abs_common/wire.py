@@ -140,6 +140,7 @@ class RxState:
     updates: int = 0
     stats: RxStats = field(default_factory=RxStats)
     last_error: str = ""
+    sync_left: int = 0
     _timed_out: bool = True
 
     def age_ns(self, now_ns: int) -> int | None:
@@ -166,6 +167,8 @@ BAD_DLC = "dlc"
 BAD_CRC = "crc"
 COUNTER_REPEAT = "counter_repeat"
 COUNTER_JUMP = "counter_jump"
+RESYNC = "resync"
+SYNC_FRAMES = 2  # frames counting up by one needed after a timeout before values are used
 FOREIGN = "fd_or_extended"
 
 
@@ -254,8 +257,27 @@ class Parser:
         if self.check_counter:
             c = data[1] & 0x0F
             last = st.counter
-            resync = last is None or st.last_ok_ns is None or now_ns - st.last_ok_ns > st.timeout_ns
-            if not resync:
+            if last is None or st.last_ok_ns is None or now_ns - st.last_ok_ns > st.timeout_ns:
+                # (re)synchronisation, as AUTOSAR's SyncCounter: after a timeout the values
+                # are used again only once SYNC_FRAMES frames in a row have counted up by one
+                if st.sync_left == 0 or last is None:
+                    st.sync_left = SYNC_FRAMES if st.last_ok_ns is not None else 0
+                    if st.sync_left:
+                        st.counter = c
+                        st.last_error = "counter resynchronising"
+                        return RESYNC
+                elif (c - last) & 0x0F == 1:
+                    st.counter = c
+                    st.sync_left -= 1
+                    if st.sync_left:
+                        return RESYNC
+                else:
+                    st.counter = c
+                    st.sync_left = SYNC_FRAMES
+                    st.stats.counter_jumps += 1
+                    st.last_error = "counter not counting while resynchronising"
+                    return COUNTER_JUMP
+            else:
                 delta = (c - last) & 0x0F
                 if delta == 0:
                     st.stats.counter_repeats += 1
@@ -313,6 +335,7 @@ class Parser:
         """Forget alive counters (e.g. after a bus-off restart); values and timestamps stay."""
         for st in self.states.values():
             st.counter = None
+            st.sync_left = 0
             st.fail_count = 0
 
     def summary(self) -> dict[str, Any]:

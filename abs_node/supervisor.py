@@ -12,13 +12,18 @@ Checks, every control cycle:
 - sensor self-diagnosis bits (WheelQual, AccelQual);
 - plausibility: a wheel-speed step beyond physical acceleration; a wheel far
   from the other while neither is braked; a wheel that stays near zero while
-  the vehicle moves and its brake is released; the accelerometer out of range
-  or stuck (bit-identical while the wheels say the speed changes);
+  the vehicle moves and its brake is released; a wheel reading repeated where
+  several tooth edges per period are expected while the vehicle decelerates
+  (stuck); the accelerometer out of range, or repeating its (noisy) reading
+  ``accel_stuck_cycles`` times (stuck);
 - loop overrun: several consecutive late cycles (reported by the loop).
 
 Every check acts on the cycle it sees the problem in, and message timeouts
-trip after ``timeout_cycles`` cycle times, so each fault reaches the passive
-command within three control periods.
+trip after ``timeout_cycles`` cycle times, so each fault that makes an input
+invalid or implausible reaches the passive command within three control
+periods. Stuck-at faults are the exception by nature: a frozen value looks
+like a steady one until it repeats more often than the sensor's noise allows
+(accelerometer: ``accel_stuck_cycles``) or contradicts the vehicle's motion.
 
 Recovery: with ``recovery: latched`` (default) FAULT holds until the node is
 restarted, or until the vehicle is at standstill with the pedal released and
@@ -47,12 +52,12 @@ class SupervisorState:
     good_since_ns: int | None = None
     late_streak: int = 0
     accel_last: float | None = None
-    accel_same_since_ns: int | None = None
-    accel_v_at_same: float = 0.0
     wheel_last: list[float] = field(default_factory=lambda: [0.0, 0.0])
     wheel_seen: bool = False
     mismatch_cycles: int = 0
     low_wheel_s: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    wheel_same: list[int] = field(default_factory=lambda: [0, 0])
+    accel_same: int = 0
     faults_seen: dict[str, int] = field(default_factory=dict)
 
 
@@ -73,12 +78,14 @@ class Supervisor:
         self.max_acc = s.max_wheel_accel_mps2
         self.spread = s.max_wheel_spread
         self.acc_range = s.accel_range_g
-        self.accel_stuck_ns = int(s.accel_stuck_s * 1e9)
         self.overrun = s.overrun_cycles
         self.recovery = s.recovery
         self.recovery_ns = int(s.recovery_s * 1e9)
         self.required = required
         self.radii = (cfg.front.radius_m, cfg.rear.radius_m)
+        self.edges_per_rev = cfg.controller.wheel_edges_per_rev
+        self.stuck_cycles = s.wheel_stuck_cycles
+        self.accel_stuck_cycles = s.accel_stuck_cycles
 
     def trip(self, st: SupervisorState, code: str, now_ns: int, wheel: int = 0) -> None:
         if st.state != "FAULT":
@@ -147,11 +154,21 @@ class Supervisor:
         omega = (ws["WheelSpeed_F"], ws["WheelSpeed_R"])
         rim = (omega[0] * self.radii[0], omega[1] * self.radii[1])
         if fresh:
+            a_g = vm["AccelX"]
             if st.wheel_seen:
                 for i in range(2):
                     step = abs(rim[i] - st.wheel_last[i]) / dt
                     if step > self.max_acc:
                         self.trip(st, "WHEEL_SPEED_IMPLAUSIBLE", now_ns, i + 1)
+                    # stuck: a repeated reading where several edges per period are expected,
+                    # while the vehicle is known to change speed (accelerometer)
+                    edges = self.edges_per_rev * omega[i] * dt / 6.283185307179586
+                    if rim[i] == st.wheel_last[i] and edges >= 2.0 and abs(a_g) > 0.1:
+                        st.wheel_same[i] += 1
+                        if st.wheel_same[i] >= self.stuck_cycles:
+                            self.trip(st, "WHEEL_SPEED_STUCK", now_ns, i + 1)
+                    else:
+                        st.wheel_same[i] = 0
             st.wheel_last = [rim[0], rim[1]]
             st.wheel_seen = True
         if not braking[0] and not braking[1]:
@@ -172,15 +189,15 @@ class Supervisor:
         a = vm["AccelX"]
         if abs(a) > self.acc_range:
             self.trip(st, "ACCEL_OUT_OF_RANGE", now_ns)
-        if st.accel_last is None or a != st.accel_last:
+        if fresh:
+            # stuck: a noisy sensor does not repeat its reading many times in a row
+            if st.accel_last is not None and a == st.accel_last:
+                st.accel_same += 1
+                if st.accel_same >= self.accel_stuck_cycles:
+                    self.trip(st, "ACCEL_STUCK", now_ns)
+            else:
+                st.accel_same = 0
             st.accel_last = a
-            st.accel_same_since_ns = now_ns
-            st.accel_v_at_same = max(rim)
-        elif st.accel_same_since_ns is not None and now_ns - st.accel_same_since_ns >= self.accel_stuck_ns:
-            span = (now_ns - st.accel_same_since_ns) / 1e9
-            implied = (max(rim) - st.accel_v_at_same) / span / G
-            if abs(implied - a) > 0.1:
-                self.trip(st, "ACCEL_STUCK", now_ns)
 
     def _recover(self, st: SupervisorState, parser: Parser, now_ns: int, v_est: float, inputs_ok: bool) -> None:
         bs = parser.values("BRAKE_STATUS")

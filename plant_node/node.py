@@ -106,7 +106,8 @@ class PlantNode:
             counter = None
             jump = any(f.kind == "counter_jump" for f in hit)
             if any(f.kind == "counter_frozen" for f in hit):
-                counter = self._frozen.setdefault(name, self.encoder.counter(name))
+                # the counter stops: the first faulty frame repeats the last one sent
+                counter = self._frozen.setdefault(name, (self.encoder.counter(name) - 1) & 0x0F)
             else:
                 self._frozen.pop(name, None)
             if jump:

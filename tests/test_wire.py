@@ -15,6 +15,7 @@ from abs_common.wire import (
     IGNORED,
     OK,
     REMOTE_FRAME,
+    RESYNC,
     UNKNOWN,
     EncodeError,
     Encoder,
@@ -95,9 +96,24 @@ def test_timeout_after_three_cycle_times_and_resync(pair):
     assert par.valid("WHEEL_SPEEDS", 15 * MS)
     assert not par.valid("WHEEL_SPEEDS", 15 * MS + 1)
     assert par.state("WHEEL_SPEEDS").stats.timeouts == 1
-    # a sender that restarted (counter jumps) after the timeout is accepted at once
-    assert par.feed(fs[2], 200 * MS) == OK
-    assert par.valid("WHEEL_SPEEDS", 200 * MS)
+    # after the timeout (a sender restarting, a frozen counter) values are used again only
+    # once two frames in a row have counted up by one (AUTOSAR's SyncCounter)
+    more = frames(enc, 3)
+    assert par.feed(fs[2], 200 * MS) == RESYNC
+    assert par.feed(more[0], 205 * MS) == RESYNC
+    assert not par.valid("WHEEL_SPEEDS", 205 * MS)
+    assert par.feed(more[1], 210 * MS) == OK
+    assert par.valid("WHEEL_SPEEDS", 210 * MS)
+
+
+def test_frozen_counter_never_resynchronises(pair):
+    enc, par = pair
+    a = enc.encode("WHEEL_SPEEDS", SIG)
+    par.feed(a, 0)
+    frozen = a.data[1] & 0x0F
+    results = [par.feed(enc.encode("WHEEL_SPEEDS", SIG, counter=frozen), k * 5 * MS) for k in range(1, 40)]
+    assert OK not in results
+    assert not par.valid("WHEEL_SPEEDS", 200 * MS)
 
 
 def test_timeout_is_configurable(contract):
@@ -107,8 +123,9 @@ def test_timeout_is_configurable(contract):
     assert par.valid("WHEEL_SPEEDS", 25 * MS) and not par.valid("WHEEL_SPEEDS", 25 * MS + 1)
 
 
-def test_leaky_fail_count_invalidates_and_recovers(pair):
-    enc, par = pair
+def test_leaky_fail_count_invalidates_and_recovers(contract):
+    enc = Encoder(contract, ["WHEEL_SPEEDS"])
+    par = Parser(contract, ["WHEEL_SPEEDS"], timeout_cycles=100)  # no timeout in this test
     good = frames(enc, 1)[0]
     par.feed(good, 0)
     t = 0
