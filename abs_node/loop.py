@@ -70,7 +70,8 @@ def run(bus: can.BusABC, node: AbsNode, stop: threading.Event, keep_times: bool 
             t1 = time.perf_counter_ns()
             compute_us = (t1 - t0) / 1000.0
             sent = time.monotonic_ns()
-            lateness_us = (sent - now - deadline_ns) / 1000.0
+            # lateness against the wall clock means nothing in lock-step: only the wall clock has deadlines
+            lateness_us = (sent - now - deadline_ns) / 1000.0 if wall else -1.0
             node.timing.record(compute_us, lateness_us)
             stats.cycles += 1
             if stats.compute_us is not None:

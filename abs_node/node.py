@@ -89,7 +89,8 @@ class AbsNode:
         )
         self.encoder = Encoder(self.contract, [TX_STATUS, *TX_DIAG, TX_CMD], self.e2e)
         self.trigger_id = self.contract.message(cfg.trigger).frame_id
-        self.sim_time_id = self.contract.message("SIM_TIME").frame_id
+        self.sim_spec = self.contract.message("SIM_TIME")
+        self.sim_time_id = self.sim_spec.frame_id
         self.diag_every = self.contract.message("ABS_DIAG").every_n_periods(cfg.period_ms)
         self.law = SlipLaw(cfg)
         self.rule = RuleBasedAbs(cfg)
@@ -111,14 +112,23 @@ class AbsNode:
     # -- input -------------------------------------------------------------
     def feed(self, msg: can.Message, now_ns: int) -> bool:
         """Check and store one received frame. True when a control step is due:
-        the trigger frame arrived (wall clock) or the cycle's SIM_TIME did (sim clock)."""
-        result = self.parser.feed(msg, now_ns)
-        if msg.arbitration_id == self.sim_time_id and self.cfg.clock == "sim":
-            if result == OK:
-                self.sim_now_ns = int(self.parser.values("SIM_TIME")["SimTimeUs"]) * 1000
-                return True
+        the trigger frame arrived (wall clock) or the cycle's SIM_TIME did (sim clock).
+
+        With the sim clock ``now_ns`` is not used: every check runs on simulation
+        time (a SIM_TIME frame on its own time, other frames on the last one's), so
+        a slow machine cannot turn lock-step into timeouts."""
+        if self.cfg.clock == "sim":
+            if msg.arbitration_id == self.sim_time_id and len(msg.data) == self.sim_spec.dlc:
+                t_sim = int(self.sim_spec.cantools_message.decode(msg.data, decode_choices=False)["SimTimeUs"]) * 1000
+                result = self.parser.feed(msg, t_sim)
+                if result == OK:
+                    self.sim_now_ns = t_sim
+                    return True
+                return False
+            self.parser.feed(msg, self.sim_now_ns or 0)
             return False
-        return self.cfg.clock == "wall" and msg.arbitration_id == self.trigger_id and not msg.is_error_frame
+        self.parser.feed(msg, now_ns)
+        return msg.arbitration_id == self.trigger_id and not msg.is_error_frame
 
     # -- one control cycle ---------------------------------------------------
     def step(self, now_ns: int) -> list[can.Message]:

@@ -28,7 +28,7 @@ def main() -> None:
     a.add_argument("--hold", type=int, default=100)
     a.add_argument("--realtime", action="store_true")
     a.add_argument("--ready", required=True)
-    a.add_argument("--seconds", type=float, default=30)
+    a.add_argument("--seconds", type=float, default=600)
     args = a.parse_args()
     bus, _ = open_bus(BusSpec(args.interface, args.channel, None, {"port": args.port} if args.port else {}))
     c = load_contract()
@@ -49,7 +49,7 @@ def main() -> None:
         while time.monotonic() < end:
             m = bus.recv(timeout=0.5)
             if m is None:
-                if cycles and time.monotonic() - idle_since > 3:
+                if cycles and time.monotonic() - idle_since > 20:
                     break
                 continue
             name = by_id.get(m.arbitration_id)
