@@ -19,6 +19,7 @@ from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping
 
 import can
+from cantools.database.utils import create_encode_decode_formats
 
 from .dbc import COUNTER_SIGNAL, CRC_SIGNAL, Contract, MessageSpec
 from .e2e import Profile2
@@ -32,6 +33,40 @@ class EncodeError(ValueError):
     """A signal value cannot be encoded (unknown name, missing, or not a number)."""
 
 
+class Codec:
+    """Encode and decode one message with cantools' own compiled bit layout.
+
+    ``cantools.database.utils.create_encode_decode_formats`` gives the bitstruct
+    formats cantools itself packs with; this class calls them directly and does
+    the linear scaling (cantools' rounding: ``round((value - offset) / scale)``),
+    which skips cantools' per-call bookkeeping: about 1 us instead of 4 to 7 us
+    per frame on the control cycle's hot path. A test checks that it gives
+    cantools' bytes and values for every message. Big-endian or multiplexed
+    messages use cantools' own encode and decode.
+    """
+
+    __slots__ = ("msg", "length", "fmt", "signals", "fast")
+
+    def __init__(self, msg) -> None:  # noqa: ANN001 - a cantools Message
+        self.msg = msg
+        self.length = msg.length
+        self.fast = all(s.byte_order == "little_endian" and not s.is_float for s in msg.signals) and not msg.is_multiplexed()
+        self.fmt = create_encode_decode_formats(msg.signals, msg.length).little_endian if self.fast else None
+        self.signals = tuple((s.name, float(s.scale), float(s.offset), s.scale == 1 and s.offset == 0) for s in msg.signals)
+
+    def encode_raw(self, raw: dict[str, int]) -> bytes:
+        if not self.fast:
+            return self.msg.encode(raw, scaling=False, padding=False, strict=False)
+        return int.from_bytes(self.fmt.pack(raw), "little").to_bytes(self.length, "big")
+
+    def decode(self, data: bytes | bytearray) -> dict[str, float]:
+        """Scaled values (choices not applied); ``data`` must have the message's length."""
+        if not self.fast:
+            return self.msg.decode(bytes(data), decode_choices=False, scaling=True)
+        raw = self.fmt.unpack(bytes(data)[::-1])
+        return {n: (raw[n] if ident else raw[n] * sc + off) for n, sc, off, ident in self.signals}
+
+
 class Encoder:
     """Protected encoder for the messages one node sends."""
 
@@ -40,8 +75,19 @@ class Encoder:
         self.e2e = e2e or Profile2()
         self._specs = {n: contract.message(n) for n in names}
         self._counters = {n: 0 for n in self._specs}
+        self._codecs = {n: Codec(spec.cantools_message) for n, spec in self._specs.items()}
         self._limits = {
-            n: tuple((s, spec.signals[s].minimum, spec.signals[s].maximum) for s in spec.payload_signals)
+            n: tuple(
+                (
+                    s,
+                    spec.signals[s].minimum,
+                    spec.signals[s].maximum,
+                    {label: value for value, label in spec.signals[s].choices.items()},
+                    spec.signals[s].scale,
+                    spec.signals[s].offset,
+                )
+                for s in spec.payload_signals
+            )
             for n, spec in self._specs.items()
         }
         self.sent = {n: 0 for n in self._specs}
@@ -58,24 +104,25 @@ class Encoder:
         ``counter`` forces the alive counter value (fault injection)."""
         spec = self._specs[name]
         values: dict[str, Any] = {}
-        for sig, lo, hi in self._limits[name]:
+        for sig, lo, hi, labels, scale, offset in self._limits[name]:
             try:
                 v = signals[sig]
             except KeyError:
                 raise EncodeError(f"{name}: signal {sig} missing") from None
-            if isinstance(v, str):
-                raw = spec.signals[sig].choices
-                found = [k for k, label in raw.items() if label == v]
-                if not found:
-                    raise EncodeError(f"{name}.{sig}: {v!r} is not in its value table")
-                v = found[0]
-            try:
-                fv = float(v)
-            except (TypeError, ValueError):
-                raise EncodeError(f"{name}.{sig}: {v!r} is not a number") from None
-            if math.isnan(fv):
+            if type(v) is not float and type(v) is not int:
+                if isinstance(v, str):
+                    if v not in labels:
+                        raise EncodeError(f"{name}.{sig}: {v!r} is not in its value table")
+                    v = labels[v]
+                else:
+                    try:
+                        v = float(v)
+                    except (TypeError, ValueError):
+                        raise EncodeError(f"{name}.{sig}: {v!r} is not a number") from None
+            if v != v:
                 raise EncodeError(f"{name}.{sig}: NaN")
-            values[sig] = lo if fv < lo else hi if fv > hi else v
+            v = lo if v < lo else hi if v > hi else v
+            values[sig] = round((v - offset) / scale)  # cantools' scaled-to-raw rounding
         if len(signals) != len(values):
             unknown = sorted(s for s in signals if s not in values)
             raise EncodeError(f"{name}: unknown signal(s) {', '.join(unknown)}")
@@ -83,9 +130,7 @@ class Encoder:
         counter = own if counter is None else counter & 0x0F
         values[COUNTER_SIGNAL] = counter
         values[CRC_SIGNAL] = 0
-        buf = bytearray(
-            spec.cantools_message.encode(values, scaling=True, padding=False, strict=False)
-        )
+        buf = bytearray(self._codecs[name].encode_raw(values))
         self.e2e.protect(buf, spec.data_ids)
         self._counters[name] = (own + 1) & 0x0F
         self.sent[name] += 1
@@ -132,6 +177,7 @@ class RxState:
 
     spec: MessageSpec
     timeout_ns: int
+    codec: Codec | None = None
     values: dict[str, float] = field(default_factory=dict)
     last_ok_ns: int | None = None
     last_rx_ns: int | None = None
@@ -214,7 +260,7 @@ class Parser:
         for n in names:
             spec = contract.message(n)
             cyc = float(cycle_ms.get(n, spec.cycle_time_ms))
-            st = RxState(spec=spec, timeout_ns=int(round(timeout_cycles * cyc * 1e6)))
+            st = RxState(spec=spec, timeout_ns=int(round(timeout_cycles * cyc * 1e6)), codec=Codec(spec.cantools_message))
             self.states[n] = st
             self._by_id[spec.frame_id] = st
         self.known_ids = set(contract.by_id)
@@ -293,7 +339,7 @@ class Parser:
                 st.stats.lost_frames += delta - 1
             st.counter = c
         try:
-            st.values = spec.cantools_message.decode(data, decode_choices=False, scaling=True)
+            st.values = st.codec.decode(data)
         except Exception:  # pragma: no cover - DLC is checked above; defensive
             st.stats.dlc_errors += 1
             st.last_error = "undecodable"

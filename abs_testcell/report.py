@@ -108,8 +108,11 @@ def compute(data: LogData, contract: Contract | None = None) -> dict[str, Any]:
     braking_idx = np.nonzero(phase == 2)[0]
     run: dict[str, Any] = {"t_start_s": _num(t[0]), "duration_s": _num(t[-1] - t[0])}
     out["run"] = run
-    if len(braking_idx) == 0:
+    if len(braking_idx) == 0:  # no stop (e.g. antispin): control metrics over the whole run
         run["braking"] = False
+        run["final_speed_mps"] = _num(v[-1])
+        out["wheels"] = _wheel_metrics(data, t, v, 0, len(t) - 1)
+        out["timing_stats"] = _latency(data, lockstep)
         return out
     k0 = int(braking_idx[0])
     t_p, v0, x0 = t[k0], v[k0], x[k0]
@@ -146,19 +149,48 @@ def compute(data: LogData, contract: Contract | None = None) -> dict[str, Any]:
         ideal_window_distance_m=_num(ideal_win),
         efficiency=_num(ideal_win / win) if (ideal_win and win) else None,
     )
-    # ---- per wheel
+    out["wheels"] = _wheel_metrics(data, t, v, k0, k1)
+    status = data.series.get("ABS_STATUS")
+    # ---- speed estimate
+    if status is not None and len(status):
+        vt = np.interp(status.t, t, v)
+        m = (status.t >= t_p) & (status.t <= t[k1]) & (vt >= EST_MIN_SPEED)
+        if np.any(m):
+            e = status.get("VehSpeedEst")[m] - vt[m]
+            out["speed_estimate"] = {
+                "rms_error_mps": _num(np.sqrt(np.mean(e**2))),
+                "max_abs_error_mps": _num(np.max(np.abs(e))),
+                "max_relative_error": _num(np.max(np.abs(e) / vt[m])),
+            }
+        codes = status.get("FaultCode")
+        nz = np.nonzero(codes > 0)[0]
+        if len(nz):
+            out["fault"] = {
+                "code": contract.choice_name("ABS_STATUS", "FaultCode", int(codes[nz[0]])),
+                "time_s": _num(status.t[nz[0]] - t[0]),
+            }
+    # ---- latency and deadlines
+    out["timing_stats"] = _latency(data, lockstep)
+    out["run"]["lost_commands"] = int(tr.get("LostCommands")[-1])
+    return out
+
+
+def _wheel_metrics(data: LogData, t: np.ndarray, v: np.ndarray, k0: int, k1: int) -> dict[str, Any]:
+    """Per-wheel metrics over the truth samples k0..k1 (the braking, or the whole run)."""
+    tr = data["PLANT_TRUTH"]
+    t_p = t[k0]
     status = data.series.get("ABS_STATUS")
     diag = data.series.get("ABS_DIAG")
     cmd = data.series.get("VALVE_CMD")
     brake = data.series.get("BRAKE_STATUS")
     dur = max(t[k1] - t_p, 1e-9)
-    tt = tw.t
+    tt = tr.t
     vv = np.interp(tt, t, v)
     in_brake = (tt >= t_p) & (tt <= t[k1])
     wheels: dict[str, Any] = {}
     for i, (wname, sfx) in enumerate(zip(WHEELS, SUFFIX)):
         w: dict[str, Any] = {}
-        slip = tw.get("SlipTrue" + sfx)
+        slip = tr.get("SlipTrue" + sfx)
         # locks
         locked = (slip < -0.95) & (vv > LOCK_MIN_SPEED) & in_brake
         events = [r for r in _runs(locked) if tt[r[1] - 1] - tt[r[0]] >= 0.02]
@@ -193,29 +225,7 @@ def compute(data: LogData, contract: Contract | None = None) -> dict[str, Any]:
             p = brake.get("CaliperPressure" + sfx)
             w["pressure_tv_bar_per_s"] = _num(np.sum(np.abs(np.diff(p[mb]))) / dur) if np.sum(mb) > 1 else None
         wheels[wname] = w
-    out["wheels"] = wheels
-    # ---- speed estimate
-    if status is not None and len(status):
-        vt = np.interp(status.t, t, v)
-        m = (status.t >= t_p) & (status.t <= t[k1]) & (vt >= EST_MIN_SPEED)
-        if np.any(m):
-            e = status.get("VehSpeedEst")[m] - vt[m]
-            out["speed_estimate"] = {
-                "rms_error_mps": _num(np.sqrt(np.mean(e**2))),
-                "max_abs_error_mps": _num(np.max(np.abs(e))),
-                "max_relative_error": _num(np.max(np.abs(e) / vt[m])),
-            }
-        codes = status.get("FaultCode")
-        nz = np.nonzero(codes > 0)[0]
-        if len(nz):
-            out["fault"] = {
-                "code": contract.choice_name("ABS_STATUS", "FaultCode", int(codes[nz[0]])),
-                "time_s": _num(status.t[nz[0]] - t[0]),
-            }
-    # ---- latency and deadlines
-    out["timing_stats"] = _latency(data, lockstep)
-    out["run"]["lost_commands"] = int(tr.get("LostCommands")[-1])
-    return out
+    return wheels
 
 
 def _latency(data: LogData, lockstep: bool) -> dict[str, Any]:

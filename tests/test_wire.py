@@ -183,3 +183,27 @@ def test_both_e2e_backends_interoperate(contract):
             enc = Encoder(contract, ["WHEEL_SPEEDS"], Profile2(tx))
             par = Parser(contract, ["WHEEL_SPEEDS"], e2e=Profile2(rx))
             assert par.feed(enc.encode("WHEEL_SPEEDS", SIG), 0) == OK
+
+
+def test_fast_codec_matches_cantools_for_every_message(contract):
+    import random
+
+    from abs_common.wire import Codec
+
+    rng = random.Random(5)
+    for spec in contract.messages.values():
+        msg = spec.cantools_message
+        codec = Codec(msg)
+        assert codec.fast
+        for _ in range(300):
+            raw = {}
+            for s in msg.signals:
+                lo = -(1 << (s.length - 1)) if s.is_signed else 0
+                hi = (1 << (s.length - 1)) - 1 if s.is_signed else (1 << s.length) - 1
+                raw[s.name] = rng.randint(lo, hi)
+            data = codec.encode_raw(raw)
+            assert data == msg.encode(raw, scaling=False, padding=False, strict=False)
+            want = msg.decode(data, decode_choices=False, scaling=True)
+            got = codec.decode(data)
+            assert got.keys() == want.keys()
+            assert all(abs(got[k] - want[k]) < 1e-9 for k in want), spec.name
