@@ -28,11 +28,11 @@ from plant_node.sim import simulate  # noqa: E402
 SCEN = {"pedal": {"apply_at_s": 0.5, "ramp_s": 0.05}, "duration_s": 10.0}
 
 
-def one(substep_ms: float = 0.1, seed: int = 1) -> tuple[float, float]:
+def one(substep_ms: float = 0.1, seed: int = 1, sensors: bool = True) -> tuple[float, float]:
     p = cfgmod.build(PlantConfig, {"substep_ms": substep_ms}, "bench")
     s = cfgmod.build(Scenario, dict(SCEN, seed=seed), "bench")
     t0 = time.perf_counter()
-    rec = simulate(p, s)
+    rec = simulate(p, s, sensors=sensors)
     wall = time.perf_counter() - t0
     return rec.t[-1], wall
 
@@ -47,6 +47,7 @@ def main() -> None:
     a = ap.parse_args()
     one()  # compile / load the kernel
     runs = [one() for _ in range(a.repeat)]
+    phys = [one(sensors=False) for _ in range(a.repeat)]
     sim_s = runs[0][0]
     best = min(w for _, w in runs)
     med = sorted(w for _, w in runs)[len(runs) // 2]
@@ -69,7 +70,10 @@ def main() -> None:
         "jit": core.JIT,
         "machine": {"cpus": ncpu, "python": platform.python_version(), "processor": platform.machine()},
         "one_stop": {"simulated_s": round(sim_s, 3), "substep_ms": 0.1, "wall_s_best": round(best, 4),
-                     "wall_s_median": round(med, 4), "rtf_best": round(sim_s / best, 1), "rtf_median": round(sim_s / med, 1)},
+                     "wall_s_median": round(med, 4), "rtf_best": round(sim_s / best, 1), "rtf_median": round(sim_s / med, 1),
+                     "note": "physics, valves, hydraulics and every sensor and truth frame's signals each period"},
+        "physics_only": {"rtf_best": round(sim_s / min(w for _, w in phys), 1),
+                         "rtf_median": round(sim_s / sorted(w for _, w in phys)[len(phys) // 2], 1)},
         "substep": sub,
         "many_runs": many,
         "goal_rtf": 100,

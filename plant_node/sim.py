@@ -119,6 +119,10 @@ class TestCell:
         self._setup()
         self.accel_frozen: float | None = None
         self.stopped_at: float | None = None
+        self._faults_k = -1
+        self._gbuf: list[float] = []
+        self._gi = 0
+        self._faults_now: list[FaultConfig] = []
 
     # -- set-up --------------------------------------------------------
     def _setup(self) -> None:
@@ -184,6 +188,14 @@ class TestCell:
             self.C[3 * i + core.C_APPLY] = min(1.0, max(0.0, cmd.apply[i]))
             self.C[3 * i + core.C_RELEASE] = min(1.0, max(0.0, cmd.release[i]))
 
+    def gauss(self) -> float:
+        """A standard normal sample from a block drawn from the run's seeded generator."""
+        if self._gi >= len(self._gbuf):
+            self._gbuf = self.rng.standard_normal(4096).tolist()
+            self._gi = 0
+        self._gi += 1
+        return self._gbuf[self._gi - 1]
+
     # -- time ------------------------------------------------------------
     @property
     def t(self) -> float:
@@ -195,12 +207,24 @@ class TestCell:
         return self.k * self.period
 
     def faults(self, kind: str | None = None) -> list[FaultConfig]:
-        t = self.cycle_time
-        return [f for f in self.scenario.faults if f.active(t) and (kind is None or f.kind == kind)]
+        """Faults active in the current cycle (of one ``kind``, or all)."""
+        if not self.scenario.faults:
+            return []
+        if self._faults_k != self.k:
+            t = self.cycle_time
+            self._faults_now = [f for f in self.scenario.faults if f.active(t)]
+            self._faults_k = self.k
+        if kind is None:
+            return self._faults_now
+        return [f for f in self._faults_now if f.kind == kind]
 
     def set_command(self, cmd: ValveCommand) -> None:
         """A valid valve command arrived for the current cycle."""
         if self.faults("command_loss"):
+            return
+        if cmd == self.command and not self.failsafe:
+            self.got_command = True
+            self.missed_cycles = 0
             return
         self.command = cmd
         self.got_command = True
@@ -238,7 +262,8 @@ class TestCell:
         self.k += 1
         # keep the sub-step grid exact despite float accumulation
         self.S[core.T] = self.k * self.period
-        self._apply_surfaces()
+        if self.surfaces.changes:
+            self._apply_surfaces()
 
     def advance_to(self, t_target: float) -> None:
         """Advance within the current period up to ``t_target`` (real-time command arrival)."""
@@ -259,7 +284,7 @@ class TestCell:
         if n > 0:
             t_last = float(self.S[core.T_EDGE + i])
             if cfg.jitter_us > 0:
-                t_last += self.rng.normal(0.0, cfg.jitter_us * 1e-6)
+                t_last += self.gauss() * cfg.jitter_us * 1e-6
             dt_edges = t_last - sen.t_ref
             if dt_edges > 1e-6:
                 sen.omega = n * sen.pitch_nominal / dt_edges
@@ -299,7 +324,7 @@ class TestCell:
         for f in self.faults("accel_bias_jump"):
             a += f.value
         if ac.noise_g_rms > 0:
-            a += self.rng.normal(0.0, ac.noise_g_rms)
+            a += self.gauss() * ac.noise_g_rms
         if ac.resolution_g > 0:
             a = round(a / ac.resolution_g) * ac.resolution_g
         a = max(-ac.range_g, min(ac.range_g, a))
@@ -311,7 +336,7 @@ class TestCell:
             self.accel_frozen = None
         drum = float(self.S[core.V])
         if self.plant.sensors.drum_noise_mps_rms > 0:
-            drum += self.rng.normal(0.0, self.plant.sensors.drum_noise_mps_rms)
+            drum += self.gauss() * self.plant.sensors.drum_noise_mps_rms
         return {
             "AccelQual": 1 if self.faults("accel_quality") else 0,
             "DrumQual": 0,
@@ -328,7 +353,7 @@ class TestCell:
 
     def brake_status(self) -> dict[str, float]:
         sd = self.plant.sensors.pressure_noise_bar_rms
-        noise = self.rng.normal(0.0, sd, 3) if sd > 0 else np.zeros(3)
+        noise = (self.gauss() * sd, self.gauss() * sd, self.gauss() * sd) if sd > 0 else (0.0, 0.0, 0.0)
         return {
             "PedalSwitch": 1 if self.pedal_applied() else 0,
             "MasterCylPressure": max(0.0, float(self.S[core.PMC]) + noise[0]),
@@ -422,6 +447,12 @@ class IdealOracle:
     def run(self, max_steps: int = 1_000_000) -> float | None:
         d0, d2 = self.plant.drum.drag_constant_n, self.plant.drum.drag_quadratic_n_per_mps2
         h, m = self.h, self.m
+        if self.result is None and not self.surfaces.changes and d2 == 0.0:
+            # constant deceleration: closed form
+            surf = self.surfaces.base
+            a = (surf[0].peak[1] * self.loads[0] + surf[1].peak[1] * self.loads[1] + d0) / m
+            self.result = (self.v * self.v - self.v_end * self.v_end) / (2.0 * a) if a > 0 else math.inf
+            return self.result
         for _ in range(max_steps):
             if self.result is not None:
                 break
@@ -590,10 +621,14 @@ def simulate(
     scenario: Scenario,
     controller: Controller | None = None,
     cycle_ms: dict[str, int] | None = None,
+    sensors: bool | None = None,
 ) -> RunRecord:
     """Run a scenario with no bus. ``controller(frames, t)`` gets the sensor
     signals due this cycle (``{message: {signal: value}}``) and returns the
-    valve command for the cycle, or ``None`` for a lost command."""
+    valve command for the cycle, or ``None`` for a lost command. ``sensors``
+    (default: when there is a controller) computes the sensor frames."""
+    if sensors is None:
+        sensors = controller is not None
     cell = TestCell(plant, scenario)
     cycles = cycle_ms or DEFAULT_CYCLES
     rec = RunRecord()
@@ -603,7 +638,11 @@ def simulate(
         oracle.update(t, float(cell.S[core.V]), float(cell.S[core.X]), cell.pedal_applied())
         if rec.t_pedal is None and oracle.v0 is not None:
             rec.t_pedal = t
-        frames = {n: sensor_signals(cell, n, oracle) for n in frames_due(cell.k, scenario.period_ms, cycles, cell.finished())}
+        frames = (
+            {n: sensor_signals(cell, n, oracle) for n in frames_due(cell.k, scenario.period_ms, cycles, cell.finished())}
+            if sensors
+            else {}
+        )
         rec.t.append(t)
         rec.v.append(float(cell.S[core.V]))
         rec.x.append(float(cell.S[core.X]))
