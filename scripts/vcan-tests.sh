@@ -41,9 +41,9 @@ else
   KERNEL=$(ls -1 /boot/vmlinuz-* | sort -V | tail -n 1)
   t0=$(date +%s)
   "$ROOT/.venv/bin/vng" --disable-kvm --force-9p --cpus 2 --memory 2G --cwd "$ROOT" --rwdir "$RES" \
-    --run "$KERNEL" --exec "sh $ROOT/scripts/vm-inner.sh $ROOT $RES" || true
+    --run "$KERNEL" --exec "sh $ROOT/scripts/vm-inner.sh $ROOT $RES" > "$RES/console.log" 2>&1 < /dev/null || true
   echo "vcan-tests: VM finished in $(( $(date +%s) - t0 )) s" >&2
-  [ -f "$RES/pytest.out" ] && cat "$RES/pytest.out"
+  if [ -f "$RES/pytest.out" ]; then cat "$RES/pytest.out"; else tail -n 30 "$RES/console.log" >&2; fi
 fi
 "$PY" - "$RES/junit.xml" <<'PYEOF'
 import sys, xml.etree.ElementTree as ET

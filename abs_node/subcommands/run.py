@@ -9,7 +9,7 @@ from abs_common.bus import add_bus_arguments, open_bus, spec_from_args
 from abs_common.cli import mark_ready, stop_on_signals
 from abs_common.config import ConfigError
 
-from .. import loop
+from .. import loop, realtime
 from ..config import LAWS, load_abs
 from ..node import AbsNode
 
@@ -20,6 +20,9 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--clock", choices=("wall", "sim"), help="override the config's clock")
     p.add_argument("--law", choices=LAWS, help="override the control law")
     p.add_argument("--ready-file", help="write this file once the bus is open")
+    p.add_argument("--sched-fifo", type=int, metavar="PRIO", help="run the loop with SCHED_FIFO at this priority")
+    p.add_argument("--cpu", type=int, help="pin the loop to this CPU")
+    p.add_argument("--lock-memory", action="store_true", help="lock the process memory (mlockall)")
     p.add_argument("--quiet", action="store_true", help="no summary line at the end")
     add_bus_arguments(p)
     p.set_defaults(func=_do)
@@ -31,6 +34,13 @@ def _do(args: argparse.Namespace) -> int:
         over["clock"] = args.clock
     if args.law:
         over.setdefault("controller", {})["law"] = args.law
+    rt = over.setdefault("realtime", {})
+    if args.sched_fifo is not None:
+        rt.update(sched_fifo=True, priority=args.sched_fifo)
+    if args.cpu is not None:
+        rt["cpu"] = args.cpu
+    if args.lock_memory:
+        rt["lock_memory"] = True
     cfg = load_abs(args.config, over, "command line")
     node = AbsNode(cfg)
     if cfg.clock == "sim" and cfg.trigger != "WHEEL_SPEEDS":
@@ -38,6 +48,7 @@ def _do(args: argparse.Namespace) -> int:
     stop = stop_on_signals()
     bus, why = open_bus(spec_from_args(args).merged(cfg.bus.spec()), default_bitrate=node.contract.bitrate)
     try:
+        rt_report = realtime.apply(cfg.realtime)
         mark_ready(args.ready_file, why)
         st = loop.run(bus, node, stop)
     finally:
@@ -49,7 +60,7 @@ def _do(args: argparse.Namespace) -> int:
             f"({st.watchdog_steps} watchdog), state {node.sup.state}"
             f"{' ' + node.sup.fault if node.sup.state == 'FAULT' else ''}, "
             f"max cycle {tm.max_cycle_us:.0f} us, {tm.late_cycles} late, "
-            f"{node.parser.rejected()} frames rejected, {st.send_errors} send errors",
+            f"{node.parser.rejected()} frames rejected, {st.send_errors} send errors; real time: {rt_report.line()}",
             file=sys.stderr,
         )
     return 0

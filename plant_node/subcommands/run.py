@@ -3,6 +3,7 @@
 from __future__ import annotations
 
 import argparse
+import gc
 import sys
 
 from abs_common.bus import add_bus_arguments, open_bus, spec_from_args
@@ -32,6 +33,9 @@ def _do(args: argparse.Namespace) -> int:
     stop = stop_on_signals()
     bus, why = open_bus(spec_from_args(args).merged(plant.bus.spec()), default_bitrate=node.contract.bitrate)
     try:
+        if args.realtime:  # no collector pauses in the paced loop; young objects are still collected
+            gc.collect()
+            gc.freeze()
         mark_ready(args.ready_file, why)
         runner = run_realtime if args.realtime else run_lockstep
         st = runner(bus, node, stop)
