@@ -310,7 +310,6 @@ class Parser:
                     st.sync_left = SYNC_FRAMES if st.last_ok_ns is not None else 0
                     if st.sync_left:
                         st.counter = c
-                        st.last_error = "counter resynchronising"
                         return RESYNC
                 elif (c - last) & 0x0F == 1:
                     st.counter = c

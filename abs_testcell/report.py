@@ -162,7 +162,7 @@ def compute(data: LogData, contract: Contract | None = None) -> dict[str, Any]:
                 "max_abs_error_mps": _num(np.max(np.abs(e))),
                 "max_relative_error": _num(np.max(np.abs(e) / vt[m])),
             }
-        codes = status.get("FaultCode")
+        codes = np.where(status.t <= t[-1], status.get("FaultCode"), 0)  # while the plant ran
         nz = np.nonzero(codes > 0)[0]
         if len(nz):
             out["fault"] = {

@@ -107,7 +107,9 @@ def run_scenario(
     abs_config: str | None = None,
     progress: TextIO | None = None,
     startup_timeout: float = 120.0,
+    rt_args: tuple[list[str], list[str]] = ([], []),
 ) -> RunResult:
+    """``rt_args``: extra real-time flags for (abs-node, plant-node), e.g. SCHED_FIFO."""
     scenario, spath, plant_raw, abs_raw = resolved_configs(scenario_name, plant_config, abs_config, law)
     out = Path(out_dir)
     out.mkdir(parents=True, exist_ok=True)
@@ -127,11 +129,13 @@ def run_scenario(
     ready.unlink(missing_ok=True)
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     t_start = time.monotonic()
+    previous = signal.signal(signal.SIGTERM, _sigterm_as_interrupt)  # SIGTERM also closes the log
     abs_err = open(out / "abs_node.stderr", "w", encoding="utf-8")
     plant_err = open(out / "plant_node.stderr", "w", encoding="utf-8")
     abs_proc = subprocess.Popen(
         [sys.executable, "-m", "abs_node.cli", "run", "--config", str(out / "abs_node.yaml"), "--ready-file", str(ready)]
-        + busargs,
+        + busargs
+        + (rt_args[0] if realtime else []),
         stdout=subprocess.DEVNULL,
         stderr=abs_err,
         env=env,
@@ -155,7 +159,7 @@ def run_scenario(
             sys.executable, "-m", "plant_node.cli", "run",
             "--config", str(out / "plant.yaml"), "--scenario", str(out / "scenario.yaml"),
             "--realtime" if realtime else "--lockstep",
-        ] + busargs
+        ] + busargs + (rt_args[1] if realtime else [])
         plant_proc = subprocess.Popen(plant_cmd, stdout=subprocess.DEVNULL, stderr=plant_err, env=env)
         limit = time.monotonic() + startup_timeout + scenario.duration_s * (1.5 if realtime else 60.0)
         last = 0.0
@@ -191,7 +195,12 @@ def run_scenario(
         abs_err.close()
         plant_err.close()
         ready.unlink(missing_ok=True)
+        signal.signal(signal.SIGTERM, previous)
     return RunResult(out, log_path, plant_rc, abs_rc, time.monotonic() - t_start, why, lockstep)
+
+
+def _sigterm_as_interrupt(signum: int, frame: Any) -> None:  # noqa: ARG001
+    raise KeyboardInterrupt
 
 
 def _tail(path: Path, n: int = 3) -> str:

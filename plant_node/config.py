@@ -118,6 +118,17 @@ class TimingConfig:
 
 
 @dataclass(frozen=True)
+class PlantRealtimeConfig:
+    """Real-time options of the paced loop (``plant-node run --realtime``)."""
+
+    sched_fifo: bool = False
+    priority: int = field(40, ge=1, le=99)
+    cpu: int | None = field(None, ge=0)
+    gc: Literal["normal", "freeze", "disable"] = "freeze"
+    lock_memory: bool = False
+
+
+@dataclass(frozen=True)
 class PlantConfig:
     drum: DrumConfig = field(default_factory=DrumConfig)
     front: WheelConfig = field(default_factory=WheelConfig)
@@ -130,6 +141,7 @@ class PlantConfig:
     bus: BusConfig = field(default_factory=BusConfig)
     wire: WireConfig = field(default_factory=WireConfig)
     timing: TimingConfig = field(default_factory=TimingConfig)
+    realtime: PlantRealtimeConfig = field(default_factory=PlantRealtimeConfig)
     dbc: str | None = field(None, doc="DBC path; default: the project's dbc/abs_testcell.dbc")
 
 

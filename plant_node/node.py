@@ -148,6 +148,7 @@ class PlantNode:
         return self.cell.finished()
 
 
+SPIN_NS = 700_000  # real time: poll for the last 0.7 ms before each deadline
 WIRE_FAULTS = ("frames_stopped", "crc_corrupt", "counter_frozen", "counter_jump", "wrong_dlc")
 
 
@@ -229,7 +230,10 @@ def run_realtime(
                 progress(node)
             next_deadline += period_ns
             continue
-        msg = bus.recv(timeout=(next_deadline - now) / 1e9)
+        remaining = next_deadline - now
+        # sleep in recv until shortly before the deadline, then poll: a timed wake-up is
+        # late by up to a millisecond on a loaded machine, a poll is not
+        msg = bus.recv(timeout=(remaining - SPIN_NS) / 1e9 if remaining > SPIN_NS else 0.0)
         if msg is None:
             continue
         now = time.monotonic_ns()

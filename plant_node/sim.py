@@ -62,6 +62,9 @@ class SurfaceSchedule:
                    resolve_surface(ch.rear) if ch.rear is not None else None]
             self.changes.append((ch.at_s, ch.at_m, new))
 
+    def all(self) -> list[Surface]:
+        return list(self.base) + [s for _, _, new in self.changes for s in new if s is not None]
+
     def at(self, t: float, x: float) -> list[Surface]:
         cur = list(self.base)
         for at_s, at_m, new in self.changes:
@@ -107,6 +110,8 @@ class TestCell:
             )
         self.rng = np.random.Generator(np.random.PCG64(scenario.seed))
         self.surfaces = SurfaceSchedule(plant, scenario)
+        for surf in self.surfaces.all():
+            _ = surf.peak  # computed (and cached) now, not in a real-time loop
         self.k = 0
         self.S = np.zeros(core.NS)
         self.Q = np.zeros(core.NQ)

@@ -89,3 +89,56 @@ def test_closed_loop_over_vcan(tmp_path, vcan):
     from abs_testcell.inproc import run_inproc
 
     assert run_inproc("fig5_dry_slip010", tmp_path / "inproc").log_path.read_bytes() == (out / "run.log").read_bytes()
+
+
+def test_estimator_goal_with_bias_and_noise(tmp_path):
+    """Dry stop from 40 mph, 0.02 g accelerometer bias plus sensor noise: the estimate
+    stays within 1 % of the true speed down to 2 m/s (seeds 1 to 3)."""
+    from abs_testcell.inproc import run_inproc
+
+    from .conftest import ROOT
+
+    base = tmp_path / "b.yaml"
+    text = (ROOT / "configs" / "scenarios" / "accel_bias.yaml").read_text()
+    for seed in (1, 2, 3):
+        base.write_text(f"seed: {seed}\n" + text)
+        m = compute(read_log(run_inproc(str(base), tmp_path / f"s{seed}").log_path))
+        assert m["speed_estimate"]["max_relative_error"] < 0.01, (seed, m["speed_estimate"])
+
+
+def test_abs_node_sigterm_sends_passive_and_exits_0(tmp_path, udp_port):
+    import subprocess
+    import sys
+    import time
+
+    import can
+
+    from abs_common.bus import BusSpec, open_bus
+
+    from .conftest import ROOT
+
+    ready = tmp_path / "ready"
+    bus, _ = open_bus(BusSpec("udp_multicast", "239.74.163.2", None, {"port": udp_port}))
+    try:
+        p = subprocess.Popen(
+            [sys.executable, "-m", "abs_node.cli", "run", "-i", "udp_multicast", "--bus-kwargs", f"port={udp_port}",
+             "--ready-file", str(ready)], cwd=ROOT, stderr=subprocess.PIPE, text=True)
+        for _ in range(300):
+            if ready.exists():
+                break
+            time.sleep(0.05)
+        time.sleep(0.2)
+        p.terminate()
+        _, err = p.communicate(timeout=30)
+        assert p.returncode == 0, err
+        got = None
+        for _ in range(50):
+            m = bus.recv(timeout=0.2)
+            if m is not None and m.arbitration_id == 0x0A0:
+                got = m
+                break
+        assert got is not None, "no passive command on SIGTERM"
+        assert got.data[1] & 0x30 == 0  # Mode_F and Mode_R PASSIVE
+        assert isinstance(got, can.Message)
+    finally:
+        bus.shutdown()

@@ -9,7 +9,9 @@ from abs_common.bus import add_bus_arguments, open_bus, spec_from_args
 from abs_common.cli import mark_ready, stop_on_signals
 from abs_common.config import ConfigError
 
-from .. import loop, realtime
+from abs_common import realtime
+
+from .. import loop
 from ..config import LAWS, load_abs
 from ..node import AbsNode
 

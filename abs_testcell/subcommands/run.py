@@ -24,6 +24,8 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("--abs-config", help="controller YAML (default: configs/abs_node.yaml)")
     p.add_argument("--log-format", default="log", help="log file suffix python-can writes: log (candump, default), blf, asc, trc, csv, mf4, log.gz ...")
     p.add_argument("--no-plot", action="store_true")
+    p.add_argument("--sched-fifo", action="store_true", help="real time: both nodes with SCHED_FIFO (controller 50, plant 40), where permitted")
+    p.add_argument("--pin", action="store_true", help="real time: controller on CPU 1, plant on CPU 0")
     add_bus_arguments(p)
     p.set_defaults(func=_do)
 
@@ -43,6 +45,10 @@ def _do(args: argparse.Namespace) -> int:
         plant_config=args.plant_config,
         abs_config=args.abs_config,
         progress=sys.stderr,
+        rt_args=(
+            (["--sched-fifo", "50"] if args.sched_fifo else []) + (["--cpu", "1"] if args.pin else []),
+            (["--sched-fifo", "40"] if args.sched_fifo else []) + (["--cpu", "0"] if args.pin else []),
+        ),
     )
     print(f"bus: {res.bus}; log: {res.log_path} ({res.wall_s:.1f} s wall)", file=sys.stderr)
     if not res.ok:

@@ -3,10 +3,11 @@
 from __future__ import annotations
 
 import argparse
-import gc
 import sys
 
 from abs_common.bus import add_bus_arguments, open_bus, spec_from_args
+from abs_common import config as cfgmod
+from abs_common import realtime
 from abs_common.cli import mark_ready, stop_on_signals
 
 from ..config import load_plant, load_scenario
@@ -21,6 +22,8 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     mode.add_argument("--lockstep", action="store_true", help="lock-step with the controller (default)")
     mode.add_argument("--realtime", action="store_true", help="pace on the wall clock")
     p.add_argument("--ready-file", help="write this file once the bus is open")
+    p.add_argument("--sched-fifo", type=int, metavar="PRIO", help="real time: SCHED_FIFO at this priority")
+    p.add_argument("--cpu", type=int, help="real time: pin the loop to this CPU")
     p.add_argument("--quiet", action="store_true", help="no summary line at the end")
     add_bus_arguments(p)
     p.set_defaults(func=_do)
@@ -29,13 +32,18 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
 def _do(args: argparse.Namespace) -> int:
     scenario, spath = load_scenario(args.scenario)
     plant = load_plant(args.config, scenario, str(spath))
+    if args.sched_fifo is not None or args.cpu is not None:
+        rt = cfgmod.to_dict(plant.realtime)
+        if args.sched_fifo is not None:
+            rt.update(sched_fifo=True, priority=args.sched_fifo)
+        if args.cpu is not None:
+            rt["cpu"] = args.cpu
+        plant = cfgmod.build(type(plant), {**cfgmod.to_dict(plant), "realtime": rt}, "command line")
     node = PlantNode(plant, scenario, lockstep=not args.realtime)
     stop = stop_on_signals()
     bus, why = open_bus(spec_from_args(args).merged(plant.bus.spec()), default_bitrate=node.contract.bitrate)
     try:
-        if args.realtime:  # no collector pauses in the paced loop; young objects are still collected
-            gc.collect()
-            gc.freeze()
+        rt_line = realtime.apply(plant.realtime).line() if args.realtime else "lock-step"
         mark_ready(args.ready_file, why)
         runner = run_realtime if args.realtime else run_lockstep
         st = runner(bus, node, stop)
@@ -48,7 +56,7 @@ def _do(args: argparse.Namespace) -> int:
             f"{st.cycles} cycles, {cell.cycle_time:.3f} s simulated, "
             f"stopped at {cell.stopped_at if cell.stopped_at is not None else '-'} s, "
             f"{st.commands} commands, {st.lost_commands} cycles without one, "
-            f"{st.late_cycles} late cycles (worst {st.worst_lateness_us:.0f} us)",
+            f"{st.late_cycles} late cycles (worst {st.worst_lateness_us:.0f} us); real time: {rt_line}",
             file=sys.stderr,
         )
     return 0

@@ -10,8 +10,8 @@ import gc
 import logging
 import os
 from dataclasses import dataclass, field
+from typing import Any
 
-from .config import RealtimeConfig
 
 log = logging.getLogger(__name__)
 
@@ -32,7 +32,9 @@ class RealtimeReport:
         return "; ".join(parts) or "none requested"
 
 
-def apply(cfg: RealtimeConfig) -> RealtimeReport:
+def apply(cfg: Any) -> RealtimeReport:
+    """``cfg`` has ``sched_fifo``, ``priority``, ``cpu``, ``gc`` and ``lock_memory``
+    (the ``realtime:`` section of either node's config)."""
     rep = RealtimeReport()
     if cfg.cpu is not None:
         try:
