@@ -74,7 +74,8 @@ class EstimatorConfig:
     accel_lag_ms: float = field(5.3, ge=0, le=100, doc="accelerometer first-order lag to compensate")
     correction_gain: float = field(0.08, gt=0, le=1, doc="share of the wheel-speed error corrected per cycle while a wheel is free rolling")
     bias_gain: float = field(0.32, ge=0, le=1, doc="bias correction per cycle, (m/s^2) per (m/s) of wheel-speed error, while free rolling")
-    free_rolling_bar: float = field(2.0, ge=0, doc="a wheel with less caliper pressure is judged free rolling")
+    free_rolling_bar: float = field(2.0, ge=0, doc="a wheel with less brake pressure is judged free rolling")
+    pressure_source: Literal["caliper", "master"] = field("caliper", doc="brake pressure per wheel from the caliper sensors, or the master cylinder's (cars without caliper sensors)")
 
 
 @dataclass(frozen=True)

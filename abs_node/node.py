@@ -14,7 +14,7 @@ import can
 
 from abs_common.dbc import Contract, load_contract
 from abs_common.e2e import Profile2
-from abs_common.wire import OK, Encoder, Parser
+from abs_common.wire import OK, Codec, Encoder, Parser
 
 from .config import AbsConfig
 from .control import BRAKE, SPIN, RuleBasedAbs, SlipLaw, WheelControlState, duties, slip_braking
@@ -90,6 +90,7 @@ class AbsNode:
         self.encoder = Encoder(self.contract, [TX_STATUS, *TX_DIAG, TX_CMD], self.e2e)
         self.trigger_id = self.contract.message(cfg.trigger).frame_id
         self.sim_spec = self.contract.message("SIM_TIME")
+        self._sim_codec = Codec(self.sim_spec.cantools_message)
         self.sim_time_id = self.sim_spec.frame_id
         self.diag_every = self.contract.message("ABS_DIAG").every_n_periods(cfg.period_ms)
         self.law = SlipLaw(cfg)
@@ -119,7 +120,7 @@ class AbsNode:
         a slow machine cannot turn lock-step into timeouts."""
         if self.cfg.clock == "sim":
             if msg.arbitration_id == self.sim_time_id and len(msg.data) == self.sim_spec.dlc:
-                t_sim = int(self.sim_spec.cantools_message.decode(msg.data, decode_choices=False)["SimTimeUs"]) * 1000
+                t_sim = int(self._sim_codec.decode(msg.data)["SimTimeUs"]) * 1000
                 result = self.parser.feed(msg, t_sim)
                 if result == OK:
                     self.sim_now_ns = t_sim
@@ -143,8 +144,8 @@ class AbsNode:
         view = self.view
         ctl = self.ctl
         sup = self.sup
-        braking = (ctl[0].active or (bool(bs) and bs.get("CaliperPressure_F", 0.0) > 2.0),
-                   ctl[1].active or (bool(bs) and bs.get("CaliperPressure_R", 0.0) > 2.0))
+        pressure = self._pressures(bs)
+        braking = (ctl[0].active or pressure[0] > 2.0, ctl[1].active or pressure[1] > 2.0)
         released = (ctl[0].active and ctl[0].u < -0.5, ctl[1].active and ctl[1].u < -0.5)
         self.supervisor.check(sup, p, now_ns, fresh, view.v_est, braking, released, self.timing.last_late, dt)
         if sup.state in ("INIT", "FAULT") or not (ws and vm and bs):
@@ -158,7 +159,6 @@ class AbsNode:
         radii = (self.wheels[0].radius_m, self.wheels[1].radius_m)
         rim = (omega[0] * radii[0], omega[1] * radii[1])
         pedal = bool(bs["PedalSwitch"])
-        pressure = (bs["CaliperPressure_F"], bs["CaliperPressure_R"])
         if fresh:
             if cfg.estimator.source == "drum":
                 view.v_est = vm["DrumSpeed"]
@@ -239,6 +239,14 @@ class AbsNode:
         if sup.state != "FAULT":
             sup.state = "ACTIVE" if not view.passive else "READY"
         return self._frames(ws)
+
+    def _pressures(self, bs: dict[str, float]) -> tuple[float, float]:
+        """Brake pressure per wheel: the caliper sensors, or the master cylinder's."""
+        if not bs:
+            return (0.0, 0.0)
+        if self.cfg.estimator.pressure_source == "caliper":
+            return (bs["CaliperPressure_F"], bs["CaliperPressure_R"])
+        return (bs["MasterCylPressure"], bs["MasterCylPressure"])
 
     def _enter(self, c: WheelControlState, mode: int, lam: float, x1: float, x2: float, tb_now: float, omega: float) -> None:
         if self.cfg.controller.law == "rule_based":

@@ -9,10 +9,14 @@ stops the reading with a count of what was read, never a traceback.
 
 from __future__ import annotations
 
+import gzip
+import io
 import logging
+import re
+import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterator
+from typing import Iterable, Iterator
 
 import can
 import numpy as np
@@ -20,6 +24,7 @@ import numpy as np
 from abs_common.dbc import Contract, load_contract
 from abs_common.e2e import Profile2
 from abs_common.errors import UserError
+from abs_common.wire import Codec
 
 log = logging.getLogger(__name__)
 
@@ -50,6 +55,7 @@ class LogStats:
     error_frames: int = 0
     remote_frames: int = 0
     time_backwards: int = 0
+    corrupt_lines: int = 0
     read_error: str = ""
 
 
@@ -69,13 +75,58 @@ class LogData:
             raise UserError(f"{self.path}: no {name} frames in the log", 1) from None
 
 
+# Line grammars of the text formats whose python-can readers stop at the first bad line;
+# lines that do not match are counted and skipped, so every good frame after them is used.
+# (python-can's ASC and TRC readers skip unreadable lines themselves.)
+_LINE = {
+    ".log": re.compile(r"^\s*\(\d+(?:\.\d+)?\)\s+\S+\s+[0-9A-Fa-f]{1,8}#(?:R\d*|#?[0-9A-Fa-f]*)(?:\s+[RT])?\s*$"),
+    ".csv": re.compile(r"^[^,]+,(?:0x[0-9A-Fa-f]+|\d+),[01],[01],[01],\d+,[A-Za-z0-9+/=]*\s*$"),
+}
+
+
+def _suffix(p: Path) -> tuple[str, bool]:
+    sfx = p.suffixes
+    gz = bool(sfx) and sfx[-1].lower() == ".gz"
+    return ((sfx[-2] if gz and len(sfx) > 1 else (sfx[-1] if sfx else "")).lower(), gz)
+
+
+def _clean_text(p: Path, kind: str, gz: bool, stats: LogStats | None) -> io.StringIO:
+    opener = gzip.open if gz else open
+    lines = []
+    try:
+        with opener(p, "rt", encoding="utf-8", errors="replace") as fh:  # type: ignore[operator]
+            for line in fh:
+                lines.append(line)
+    except (EOFError, OSError, zlib.error) as exc:  # a compressed file cut short
+        if stats is not None:
+            stats.read_error = f"{type(exc).__name__}: {exc}".strip()[:200]
+    grammar = _LINE[kind]
+    keep = []
+    for i, line in enumerate(lines):
+        if not line.strip():
+            continue
+        if kind == ".csv" and i == 0 and line.startswith("timestamp"):
+            keep.append(line)
+        elif grammar.match(line):
+            keep.append(line if line.endswith("\n") else line + "\n")
+        elif stats is not None:
+            stats.corrupt_lines += 1
+    return io.StringIO("".join(keep))
+
+
 def iter_log(path: str | Path, stats: LogStats | None = None) -> Iterator[can.Message]:
-    """Messages of a log file; a read error ends the iteration and is noted in ``stats``."""
+    """Messages of a log file; a read error ends the iteration and is noted in ``stats``,
+    and the text formats skip (and count) unreadable lines."""
     p = Path(path)
     if not p.exists():
         raise UserError(f"{p}: log file not found", 2)
+    kind, gz = _suffix(p)
     try:
-        reader = can.LogReader(str(p))
+        if kind in _LINE:
+            text = _clean_text(p, kind, gz, stats)
+            reader = can.io.CanutilsLogReader(text) if kind == ".log" else can.io.CSVReader(text)
+        else:
+            reader = can.LogReader(str(p))
     except ValueError as exc:
         raise UserError(f"{p}: {exc}", 2) from None
     except ImportError as exc:
@@ -103,13 +154,26 @@ def iter_log(path: str | Path, stats: LogStats | None = None) -> Iterator[can.Me
 
 
 def read_log(path: str | Path, contract: Contract | None = None, check_crc: bool = True) -> LogData:
+    data = LogData(str(path))
+    return read_messages(iter_log(path, data.stats), str(path), contract, check_crc, data)
+
+
+def read_messages(
+    messages: Iterable[can.Message],
+    name: str,
+    contract: Contract | None = None,
+    check_crc: bool = True,
+    data: LogData | None = None,
+) -> LogData:
+    """Decode frames (from a log or memory) into per-message series."""
     contract = contract or load_contract()
     e2e = Profile2()
-    data = LogData(str(path))
+    data = data or LogData(name)
     st = data.stats
     rows: dict[str, tuple[list[float], list[dict]]] = {}
     last_t = -np.inf
-    for msg in iter_log(path, st):
+    codecs = {}
+    for msg in messages:
         st.frames += 1
         if msg.is_error_frame:
             st.error_frames += 1
@@ -130,11 +194,10 @@ def read_log(path: str | Path, contract: Contract | None = None, check_crc: bool
         if msg.timestamp < last_t:
             st.time_backwards += 1
         last_t = max(last_t, msg.timestamp)
-        try:
-            values = spec.cantools_message.decode(bytes(msg.data), decode_choices=False, scaling=True)
-        except Exception:  # noqa: BLE001 - undecodable payload
-            st.bad_dlc += 1
-            continue
+        codec = codecs.get(spec.name)
+        if codec is None:
+            codec = codecs[spec.name] = Codec(spec.cantools_message)
+        values = codec.decode(msg.data)
         st.decoded += 1
         ts, vs = rows.setdefault(spec.name, ([], []))
         ts.append(msg.timestamp)
@@ -146,5 +209,5 @@ def read_log(path: str | Path, contract: Contract | None = None, check_crc: bool
             sig={k: np.asarray([v[k] for v in vs], dtype=float) for k in keys},
         )
     if st.frames == 0:
-        raise UserError(f"{path}: the log holds no frames", 1)
+        raise UserError(f"{name}: the log holds no frames", 1)
     return data

@@ -1,0 +1,323 @@
+"""Offline replay: the controller's own code on the frames of a captured log.
+
+Every frame of the log goes, in log order and with its logged time, through the
+same ``AbsNode.feed``/``step`` the live node runs; the recomputed frames are
+compared with the logged ones. A log recorded in lock-step (it holds SIM_TIME
+frames) replays with the simulation clock and is reproduced bit for bit by the
+configuration it was recorded with; a real-time log replays on its receive
+timestamps, with the watchdog steps the live loop would have made.
+
+Frames of another vehicle's DBC are translated first by a ``SignalMap``.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+from pathlib import Path
+from typing import Any, Callable, Iterable, Iterator
+
+import can
+
+from abs_common import config as cfgmod
+from abs_common.config import ConfigError
+from abs_common.dbc import Contract
+from abs_common.errors import UserError
+from abs_common.wire import Codec, Encoder
+
+from .config import AbsConfig
+from .node import AbsNode
+
+SUFFIX = ("_F", "_R")
+
+
+# ------------------------------------------------------------------ signal maps
+
+
+@dataclass(frozen=True)
+class SignalSource:
+    source: str | None = cfgmod.field(None, doc="signal of the foreign message (omit to use value)")
+    scale: float = 1.0
+    offset: float = 0.0
+    value: float | None = cfgmod.field(None, doc="a constant instead of a source signal")
+
+    def __post_init__(self) -> None:
+        if (self.source is None) == (self.value is None):
+            raise ValueError("give exactly one of source and value")
+
+
+@dataclass(frozen=True)
+class MessageMap:
+    message: str = cfgmod.field(doc="message name in the foreign DBC")
+    signals: dict[str, SignalSource] = cfgmod.field(default_factory=dict)
+
+
+@dataclass(frozen=True)
+class SignalMapConfig:
+    """Maps another DBC's frames onto this project's sensor messages."""
+
+    dbc: str = cfgmod.field(doc="the foreign DBC, relative to the map file")
+    period_ms: float = cfgmod.field(10.0, ge=1, le=1000, doc="the foreign wheel-speed frame's cycle (the control period of the replay)")
+    crc: bool = cfgmod.field(False, doc="the foreign frames carry this project's E2E protection")
+    counter: bool = cfgmod.field(False)
+    messages: dict[str, MessageMap] = cfgmod.field(default_factory=dict, doc="this project's message -> the foreign source")
+
+    def __post_init__(self) -> None:
+        needed = {"WHEEL_SPEEDS", "VEHICLE_MOTION", "BRAKE_STATUS"}
+        missing = needed - set(self.messages)
+        if missing:
+            raise ValueError(f"messages: {', '.join(sorted(missing))} not mapped")
+
+
+class SignalMap:
+    """Translation of foreign frames into this project's (protected) sensor frames."""
+
+    def __init__(self, path: str | Path, contract: Contract) -> None:
+        import cantools
+
+        self.path = Path(path)
+        self.cfg = cfgmod.load(SignalMapConfig, self.path)
+        dbc = (self.path.parent / self.cfg.dbc).resolve()
+        try:
+            self.db = cantools.database.load_file(str(dbc), strict=False)
+        except FileNotFoundError:
+            raise ConfigError(f"{self.path}: dbc: {dbc} not found") from None
+        except Exception as exc:  # noqa: BLE001 - cantools' many parse errors
+            raise ConfigError(f"{self.path}: dbc: cannot load {dbc}: {str(exc).splitlines()[0]}") from None
+        self.encoder = Encoder(contract, list(self.cfg.messages))
+        self.routes: dict[int, list[tuple[str, MessageMap, Any]]] = {}
+        for ours, mm in self.cfg.messages.items():
+            spec = contract.message(ours)
+            try:
+                foreign = self.db.get_message_by_name(mm.message)
+            except KeyError:
+                raise ConfigError(f"{self.path}: messages.{ours}.message: no {mm.message!r} in {dbc.name}") from None
+            names = {s.name for s in foreign.signals}
+            for sig, src in mm.signals.items():
+                if sig not in spec.signals:
+                    raise ConfigError(f"{self.path}: messages.{ours}.signals.{sig}: not a signal of {ours}")
+                if src.source is not None and src.source not in names:
+                    raise ConfigError(f"{self.path}: messages.{ours}.signals.{sig}.source: no {src.source!r} in {mm.message}")
+            unmapped = [s for s in spec.payload_signals if s not in mm.signals]
+            if unmapped:
+                raise ConfigError(f"{self.path}: messages.{ours}.signals: {', '.join(unmapped)} not mapped (use value: ...)")
+            self.routes.setdefault(foreign.frame_id, []).append((ours, mm, foreign))
+
+    def translate(self, msg: can.Message) -> list[can.Message]:
+        routes = self.routes.get(msg.arbitration_id)
+        if not routes or msg.is_error_frame or msg.is_remote_frame:
+            return []
+        out = []
+        for ours, mm, foreign in routes:
+            try:
+                vals = foreign.decode(bytes(msg.data), decode_choices=False, allow_truncated=False)
+            except Exception:  # noqa: BLE001 - a damaged foreign frame: skipped (counted by the caller)
+                return []
+            sig = {}
+            for name, src in mm.signals.items():
+                v = src.value if src.value is not None else float(vals[src.source]) * src.scale + src.offset
+                sig[name] = v
+            m = self.encoder.encode(ours, sig, timestamp=msg.timestamp)
+            m.channel = msg.channel
+            out.append(m)
+        return out
+
+
+# ------------------------------------------------------------------ replay
+
+
+@dataclass
+class Pair:
+    t: float
+    logged: bytes
+    recomputed: bytes
+    logged_u: tuple[float, float]
+    recomputed_u: tuple[float, float]
+    logged_mode: tuple[int, int]
+    recomputed_mode: tuple[int, int]
+
+
+@dataclass
+class ReplayResult:
+    clock: str
+    frames: int = 0
+    steps: int = 0
+    watchdog_steps: int = 0
+    time_backwards: int = 0
+    gaps: int = 0  # pauses longer than 1 s
+    error_frames: int = 0
+    remote_frames: int = 0
+    unknown_id: int = 0
+    untranslated: int = 0
+    rejected: int = 0
+    read_error: str = ""
+    logged_commands: int = 0
+    recomputed_commands: int = 0
+    pairs: list[Pair] = field(default_factory=list)
+    out_frames: list[can.Message] = field(default_factory=list)
+
+    def comparison(self, tolerance_pct: float) -> dict[str, Any]:
+        if not self.pairs:
+            return {"compared": 0, "agree": None}
+        diffs = []
+        first = None
+        exact = True
+        for p in self.pairs:
+            d = max(abs(p.logged_u[i] - p.recomputed_u[i]) for i in range(2))
+            if p.logged_mode != p.recomputed_mode:
+                d = max(d, 200.0)  # a mode change counts as a full-scale difference
+            diffs.append(d)
+            exact = exact and p.logged == p.recomputed
+            if first is None and d > tolerance_pct:
+                first = p.t
+        rms = math.sqrt(sum(d * d for d in diffs) / len(diffs))
+        return {
+            "compared": len(self.pairs),
+            "bit_exact": exact,
+            "max_duty_difference_pct": round(max(diffs), 4),
+            "rms_duty_difference_pct": round(rms, 4),
+            "first_divergence_s": None if first is None else round(first, 6),
+            "tolerance_pct": tolerance_pct,
+            "agree": first is None,
+        }
+
+
+def _signed(sig: dict[str, float], i: int) -> float:
+    return sig["ApplyDuty" + SUFFIX[i]] - sig["ReleaseDuty" + SUFFIX[i]]
+
+
+def replay(
+    messages: Iterable[can.Message],
+    cfg: AbsConfig,
+    contract: Contract,
+    signal_map: SignalMap | None = None,
+    sim_clock: bool | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> ReplayResult:
+    """Run the controller over ``messages``; ``sim_clock`` None: decide from the first frames."""
+    msgs = iter(messages)
+    head: list[can.Message] = []
+    if sim_clock is None:  # a lock-step log carries SIM_TIME frames from its first cycle on
+        sim_id = contract.message("SIM_TIME").frame_id
+        for m in msgs:
+            head.append(m)
+            if m.arbitration_id == sim_id or len(head) >= 200:
+                break
+        sim_clock = any(m.arbitration_id == sim_id for m in head)
+    clock = "sim" if sim_clock else "wall"
+    if cfg.clock != clock:
+        cfg = cfgmod.build(AbsConfig, {**cfgmod.to_dict(cfg), "clock": clock}, "replay")
+    node = AbsNode(cfg, contract)
+    res = ReplayResult(clock=clock)
+    cmd = contract.message("VALVE_CMD")
+    cmd_codec = Codec(cmd.cantools_message)
+    trig_id = contract.message(cfg.trigger).frame_id
+    known = set(contract.by_id)
+    rx_ids = {st.spec.frame_id for st in node.parser.states.values()}
+    period_ns = int(round(cfg.dt * 1e9))
+    watchdog_at: int | None = None
+    last_ns: int | None = None
+    pending_recomputed: list[can.Message] = []
+    # pairing: each command answers the step before it (lock-step: one per SIM_TIME; real time:
+    # one per trigger); logged and recomputed commands are paired in that order
+    logged_q: list[tuple[float, bytes]] = []
+    recomputed_q: list[can.Message] = []
+
+    def chain() -> Iterator[can.Message]:
+        yield from head
+        yield from msgs
+
+    def run_step(now: int, t: float) -> None:
+        out = node.step(now)
+        res.steps += 1
+        for f in out:
+            f.timestamp = t
+            res.out_frames.append(f)
+            if f.arbitration_id == cmd.frame_id:
+                recomputed_q.append(f)
+
+    def drain() -> None:
+        while logged_q and recomputed_q:
+            t, data = logged_q.pop(0)
+            rf = recomputed_q.pop(0)
+            ls = cmd_codec.decode(data)
+            rs = cmd_codec.decode(rf.data)
+            res.pairs.append(
+                Pair(
+                    t=t,
+                    logged=data,
+                    recomputed=bytes(rf.data),
+                    logged_u=(_signed(ls, 0), _signed(ls, 1)),
+                    recomputed_u=(_signed(rs, 0), _signed(rs, 1)),
+                    logged_mode=(int(ls["Mode_F"]), int(ls["Mode_R"])),
+                    recomputed_mode=(int(rs["Mode_F"]), int(rs["Mode_R"])),
+                )
+            )
+
+    for m in chain():
+        res.frames += 1
+        if progress is not None and res.frames % 20000 == 0:
+            progress(res.frames)
+        if m.is_error_frame:
+            res.error_frames += 1
+            node.feed(m, last_ns or 0)
+            continue
+        if m.is_remote_frame:
+            res.remote_frames += 1
+            continue
+        t_ns = int(round(m.timestamp * 1e9))
+        if last_ns is not None and t_ns < last_ns:
+            res.time_backwards += 1
+            t_ns = last_ns  # time never runs backwards for the controller
+        if last_ns is not None and t_ns - last_ns > 1_000_000_000:
+            res.gaps += 1
+        last_ns = t_ns
+        if not sim_clock:  # the watchdog steps the live loop would have made
+            while watchdog_at is not None and t_ns >= watchdog_at:
+                run_step(watchdog_at, watchdog_at / 1e9)
+                res.watchdog_steps += 1
+                watchdog_at += period_ns
+        if m.arbitration_id == cmd.frame_id and signal_map is None:
+            if len(m.data) == cmd.dlc:
+                logged_q.append((m.timestamp, bytes(m.data)))
+                res.logged_commands += 1
+            drain()
+            continue
+        feed = signal_map.translate(m) if signal_map is not None else [m]
+        if signal_map is not None and not feed:
+            if m.arbitration_id not in signal_map.routes:
+                res.untranslated += 1
+            continue
+        if signal_map is None:
+            if m.arbitration_id not in rx_ids:  # the plant's truth, the logged controller frames
+                if m.arbitration_id not in known:
+                    res.unknown_id += 1
+                continue
+        for f in feed:
+            due = node.feed(f, t_ns)
+            if due:
+                run_step((node.sim_now_ns or 0) if sim_clock else t_ns, m.timestamp)
+                if not sim_clock and f.arbitration_id == trig_id:
+                    watchdog_at = t_ns + period_ns + period_ns // 2
+                drain()
+    res.recomputed_commands = sum(1 for f in res.out_frames if f.arbitration_id == cmd.frame_id)
+    drain()
+    res.rejected = node.parser.rejected()
+    return res
+
+
+def merged_log(original: Iterable[can.Message], recomputed: list[can.Message], abs_ids: set[int]) -> list[can.Message]:
+    """The input frames with the logged controller frames replaced by the recomputed ones,
+    merged in time order: what the report of the replay is computed from."""
+    keep = [m for m in original if m.arbitration_id not in abs_ids]
+    out = keep + list(recomputed)
+    out.sort(key=lambda m: m.timestamp)
+    return out
+
+
+def load_map(path: str | None, contract: Contract) -> SignalMap | None:
+    if not path:
+        return None
+    if not Path(path).exists():
+        raise UserError(f"{path}: signal map not found", 2)
+    return SignalMap(path, contract)

@@ -1,0 +1,220 @@
+"""abs-node replay: the controller on captured CAN logs, or a log played onto a live bus."""
+
+from __future__ import annotations
+
+import argparse
+import csv
+import json
+import sys
+import time
+from pathlib import Path
+from typing import Any
+
+import can
+
+from abs_common.bus import BusSpec, add_bus_arguments, open_bus, spec_from_args
+from abs_common.cli import stop_on_signals
+from abs_common.dbc import load_contract
+from abs_common.errors import UserError
+
+from ..config import load_abs
+from ..replay import load_map, merged_log, replay
+
+
+def add_subparser(sub: argparse._SubParsersAction) -> None:
+    p = sub.add_parser("replay", help="re-run the controller on logs (or --to-bus: play a log onto a bus)")
+    p.add_argument("logs", nargs="+", metavar="LOG", help="log files in any format python-can reads (.asc .blf .log .trc .csv .mf4, .gz)")
+    p.add_argument("--config", help="controller YAML (for a bit-exact replay: the run's abs_node.yaml)")
+    p.add_argument("--out", help="output directory (replay.json, report.json, report.png, decoded/*.csv)")
+    p.add_argument("--map", help="signal map YAML for logs that follow another DBC")
+    p.add_argument("--tolerance", type=float, default=1.0, help="largest duty difference (percent) that still agrees (default 1)")
+    p.add_argument("--bit-exact", action="store_true", help="agree only if every recomputed command equals the logged one byte for byte")
+    p.add_argument("--no-report", action="store_true", help="skip report.json, report.png and the CSV files")
+    p.add_argument("--quiet", action="store_true", help="no progress bar")
+    g = p.add_argument_group("--to-bus (python-can player semantics)")
+    g.add_argument("--to-bus", action="store_true", help="play the log onto the bus in real time instead of replaying the controller")
+    g.add_argument("--ignore-timestamps", action="store_true", help="send as fast as possible")
+    g.add_argument("--gap", type=float, default=0.0001, help="least time between frames, s")
+    g.add_argument("--skip", type=float, default=60.0, help="pauses longer than this are skipped, s")
+    g.add_argument("--channel-map", nargs="+", default=[], metavar="LOG=BUS", help="send frames of log channel LOG to bus channel BUS (frames of other channels are not sent)")
+    g.add_argument("--error-frames", action="store_true", help="also send error frames")
+    add_bus_arguments(p)
+    p.set_defaults(func=_do)
+
+
+def _do(args: argparse.Namespace) -> int:
+    if args.to_bus:
+        return _to_bus(args)
+    contract = load_contract()
+    cfg = load_abs(args.config)
+    smap = load_map(args.map, contract)
+    if smap is not None and smap.cfg.period_ms != cfg.period_ms:  # the foreign trigger frame sets the period
+        from abs_common import config as cfgmod
+
+        cfg = cfgmod.build(type(cfg), {**cfgmod.to_dict(cfg), "period_ms": smap.cfg.period_ms}, f"{args.map}: period_ms")
+    worst = 0
+    for path in args.logs:
+        worst = max(worst, _replay_one(Path(path), args, cfg, contract, smap))
+    return worst
+
+
+class _Progress:
+    """A progress bar from the reader's file position (text and BLF readers have one)."""
+
+    def __init__(self, reader: Any, path: Path, quiet: bool) -> None:
+        self.reader, self.size = reader, max(1, path.stat().st_size)
+        self.quiet = quiet or self.size < 2_000_000 or not sys.stderr.isatty()
+        self.t0 = time.monotonic()
+
+    def __call__(self, frames: int) -> None:
+        if self.quiet:
+            return
+        f = getattr(self.reader, "file", None)
+        try:
+            frac = min(1.0, f.tell() / self.size) if f is not None else 0.0
+        except (OSError, ValueError):
+            frac = 0.0
+        bar = "#" * int(30 * frac)
+        rate = frames / max(1e-6, time.monotonic() - self.t0)
+        sys.stderr.write(f"\r  [{bar:<30}] {frac * 100:5.1f} %  {frames} frames  {rate / 1000:.0f} k/s")
+        sys.stderr.flush()
+
+    def done(self) -> None:
+        if not self.quiet:
+            sys.stderr.write("\n")
+
+
+def _replay_one(path: Path, args: argparse.Namespace, cfg, contract, smap) -> int:  # noqa: ANN001
+    from abs_testcell.logdata import LogStats, iter_log
+
+    stats = LogStats()
+    if not path.exists():
+        raise UserError(f"{path}: log file not found", 2)
+    t0 = time.perf_counter()
+    frames = list(iter_log(path, stats))
+    if not frames:
+        raise UserError(f"{path}: the log holds no frames{': ' + stats.read_error if stats.read_error else ''}", 1)
+    progress = _Progress(type("R", (), {"file": None})(), path, args.quiet)
+    res = replay(frames, cfg, contract, smap, progress=progress)
+    wall = time.perf_counter() - t0
+    progress.done()
+    res.read_error = stats.read_error
+    cmp = res.comparison(args.tolerance)
+    agree = cmp.get("agree")
+    if args.bit_exact and cmp.get("compared"):
+        agree = bool(cmp.get("bit_exact"))
+    summary = {
+        "log": str(path),
+        "clock": res.clock,
+        "frames": res.frames,
+        "frames_per_s": round(res.frames / wall) if wall > 0 else None,
+        "steps": res.steps,
+        "watchdog_steps": res.watchdog_steps,
+        "logged_commands": res.logged_commands,
+        "recomputed_commands": res.recomputed_commands,
+        "comparison": cmp,
+        "damage": {
+            "read_error": res.read_error or None,
+            "corrupt_lines": stats.corrupt_lines,
+            "unknown_id": res.unknown_id,
+            "untranslated": res.untranslated,
+            "error_frames": res.error_frames,
+            "remote_frames": res.remote_frames,
+            "time_backwards": res.time_backwards,
+            "gaps_over_1s": res.gaps,
+            "rejected_by_checks": res.rejected,
+        },
+    }
+    out = Path(args.out) / path.name.split(".")[0] if args.out and len(args.logs) > 1 else (Path(args.out) if args.out else None)
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "replay.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+        if not args.no_report:
+            _outputs(out, frames, res, contract)
+    print(_line(summary, agree))
+    if cmp.get("compared", 0) == 0:
+        return 0 if smap is not None or res.logged_commands == 0 else 1
+    return 0 if agree else 1
+
+
+def _line(s: dict, agree: bool | None) -> str:
+    c = s["comparison"]
+    if not c.get("compared"):
+        verdict = "no logged commands to compare"
+    else:
+        verdict = (
+            f"{'AGREE' if agree else 'DIFFER'}: {c['compared']} commands, max duty difference {c['max_duty_difference_pct']:.3f} %, "
+            f"rms {c['rms_duty_difference_pct']:.3f} %, bit-exact {'yes' if c['bit_exact'] else 'no'}"
+            + ("" if c["first_divergence_s"] is None else f", first divergence at {c['first_divergence_s']:.4f} s")
+        )
+    d = s["damage"]
+    bad = ", ".join(f"{k.replace('_', ' ')} {v}" for k, v in d.items() if v)
+    return f"{s['log']}: {s['frames']} frames ({s['frames_per_s']} /s), {s['clock']} clock; {verdict}" + (f"; {bad}" if bad else "")
+
+
+def _outputs(out: Path, frames: list[can.Message], res, contract) -> None:  # noqa: ANN001
+    from abs_testcell import report
+    from abs_testcell.logdata import read_messages
+
+    abs_ids = {m.frame_id for m in contract.sent_by("ABS")}
+    merged = merged_log(frames, res.out_frames, abs_ids)
+    data = read_messages(merged, str(out / "replay"), contract)
+    if data.has("PLANT_TRUTH"):
+        m = report.compute(data, contract)
+        report.write_json(m, out / "report.json")
+        report.plot(data, out / "report.png", title=f"replay of {out.name}")
+    dec = out / "decoded"
+    dec.mkdir(exist_ok=True)
+    for name, ser in data.series.items():
+        with open(dec / f"{name}.csv", "w", newline="", encoding="utf-8") as fh:
+            w = csv.writer(fh)
+            keys = list(ser.sig)
+            w.writerow(["time_s", *keys])
+            for i in range(len(ser.t)):
+                w.writerow([f"{ser.t[i]:.6f}", *(f"{ser.sig[k][i]:.6g}" for k in keys)])
+
+
+def _to_bus(args: argparse.Namespace) -> int:
+    from abs_testcell.logdata import LogStats, iter_log
+
+    spec = spec_from_args(args)
+    mapping = {}
+    for item in args.channel_map:
+        if "=" not in item:
+            raise UserError(f"--channel-map {item!r}: expected LOG=BUS")
+        a, b = item.split("=", 1)
+        mapping[a] = b
+    buses: dict[str | None, can.BusABC] = {}
+    stop = stop_on_signals()
+    try:
+        if mapping:
+            for log_ch, bus_ch in mapping.items():
+                buses[log_ch], why = open_bus(BusSpec(spec.interface, bus_ch, spec.bitrate, spec.kwargs))
+        else:
+            buses[None], why = open_bus(spec)
+        sent = skipped = failed = 0
+        for path in args.logs:
+            stats = LogStats()
+            source = iter_log(path, stats)
+            if not args.error_frames:
+                source = (m for m in source if not m.is_error_frame)
+            sync = can.MessageSync(source, timestamps=not args.ignore_timestamps, gap=args.gap, skip=args.skip)
+            for m in sync:
+                if stop.is_set():
+                    break
+                bus = buses.get(str(m.channel)) if mapping else buses[None]
+                if bus is None:
+                    skipped += 1
+                    continue
+                try:
+                    bus.send(m, timeout=0.1)
+                    sent += 1
+                except can.CanError:
+                    failed += 1
+            if stats.read_error:
+                print(f"{path}: stopped at a damaged record: {stats.read_error}", file=sys.stderr)
+        print(f"abs-node replay --to-bus: {sent} frames sent on {why}, {skipped} of unmapped channels, {failed} failed", file=sys.stderr)
+    finally:
+        for b in buses.values():
+            b.shutdown()
+    return 0
