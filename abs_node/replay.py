@@ -154,7 +154,7 @@ class ReplayResult:
     logged_commands: int = 0
     recomputed_commands: int = 0
     pairs: list[Pair] = field(default_factory=list)
-    out_frames: list[can.Message] = field(default_factory=list)
+    out_frames: list[tuple[float, int, bytes]] = field(default_factory=list)  # (time, id, data) recomputed
 
     def comparison(self, tolerance_pct: float) -> dict[str, Any]:
         if not self.pairs:
@@ -230,9 +230,8 @@ def replay(
     def run_step(now: int, t: float) -> None:
         out = node.step(now)
         res.steps += 1
-        for f in out:
-            f.timestamp = t
-            res.out_frames.append(f)
+        for i, f in enumerate(out):
+            res.out_frames.append((t + (i + 1) * 1e-6, f.arbitration_id, bytes(f.data)))
             if f.arbitration_id == cmd.frame_id:
                 recomputed_q.append(f)
 
@@ -300,19 +299,28 @@ def replay(
                 if not sim_clock and f.arbitration_id == trig_id:
                     watchdog_at = t_ns + period_ns + period_ns // 2
                 drain()
-    res.recomputed_commands = sum(1 for f in res.out_frames if f.arbitration_id == cmd.frame_id)
+    res.recomputed_commands = sum(1 for f in res.out_frames if f[1] == cmd.frame_id)
     drain()
     res.rejected = node.parser.rejected()
     return res
 
 
-def merged_log(original: Iterable[can.Message], recomputed: list[can.Message], abs_ids: set[int]) -> list[can.Message]:
+def merged_log(
+    original: Iterable[can.Message], recomputed: list[tuple[float, int, bytes]], abs_ids: set[int]
+) -> Iterator[can.Message]:
     """The input frames with the logged controller frames replaced by the recomputed ones,
-    merged in time order: what the report of the replay is computed from."""
-    keep = [m for m in original if m.arbitration_id not in abs_ids]
-    out = keep + list(recomputed)
-    out.sort(key=lambda m: m.timestamp)
-    return out
+    in time order (both are in time order): what the replay's report is computed from."""
+    k = 0
+    n = len(recomputed)
+    for m in original:
+        while k < n and recomputed[k][0] <= m.timestamp:
+            t, fid, data = recomputed[k]
+            yield can.Message(timestamp=t, arbitration_id=fid, data=data, is_extended_id=False)
+            k += 1
+        if m.arbitration_id not in abs_ids:
+            yield m
+    for t, fid, data in recomputed[k:]:
+        yield can.Message(timestamp=t, arbitration_id=fid, data=data, is_extended_id=False)
 
 
 def load_map(path: str | None, contract: Contract) -> SignalMap | None:

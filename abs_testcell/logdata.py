@@ -114,43 +114,65 @@ def _clean_text(p: Path, kind: str, gz: bool, stats: LogStats | None) -> io.Stri
     return io.StringIO("".join(keep))
 
 
-def iter_log(path: str | Path, stats: LogStats | None = None) -> Iterator[can.Message]:
-    """Messages of a log file; a read error ends the iteration and is noted in ``stats``,
-    and the text formats skip (and count) unreadable lines."""
-    p = Path(path)
-    if not p.exists():
-        raise UserError(f"{p}: log file not found", 2)
-    kind, gz = _suffix(p)
-    try:
-        if kind in _LINE:
-            text = _clean_text(p, kind, gz, stats)
-            reader = can.io.CanutilsLogReader(text) if kind == ".log" else can.io.CSVReader(text)
-        else:
-            reader = can.LogReader(str(p))
-    except ValueError as exc:
-        raise UserError(f"{p}: {exc}", 2) from None
-    except ImportError as exc:
-        raise UserError(f"{p}: this format needs an optional package: {exc}", 2) from None
-    except Exception as exc:  # unreadable header and the like
-        raise UserError(f"{p}: cannot read log: {exc}", 1) from None
-    it = iter(reader)
-    try:
-        while True:
-            try:
-                msg = next(it)
-            except StopIteration:
-                break
-            except Exception as exc:  # truncated or corrupt data: stop with what was read
-                if stats is not None:
-                    stats.read_error = f"{type(exc).__name__}: {exc}".strip()[:200]
-                log.warning("%s: stopped reading: %s", p, exc)
-                break
-            yield msg
-    finally:
+class LogSource:
+    """The messages of a log file, with the share of the file read so far (``fraction``).
+
+    A read error ends the iteration and is noted in ``stats``; the text formats skip
+    (and count) unreadable lines."""
+
+    def __init__(self, path: str | Path, stats: LogStats | None = None) -> None:
+        p = Path(path)
+        if not p.exists():
+            raise UserError(f"{p}: log file not found", 2)
+        self.path, self.stats = p, stats
+        kind, gz = _suffix(p)
+        self._text: io.StringIO | None = None
         try:
-            reader.stop()
-        except Exception:  # noqa: BLE001 - closing a broken file
-            pass
+            if kind in _LINE:
+                self._text = _clean_text(p, kind, gz, stats)
+                self._size = max(1, len(self._text.getvalue()))
+                self.reader = can.io.CanutilsLogReader(self._text) if kind == ".log" else can.io.CSVReader(self._text)
+            else:
+                self._size = max(1, p.stat().st_size)
+                self.reader = can.LogReader(str(p))
+        except ValueError as exc:
+            raise UserError(f"{p}: {exc}", 2) from None
+        except ImportError as exc:
+            raise UserError(f"{p}: this format needs an optional package: {exc}", 2) from None
+        except Exception as exc:  # unreadable header and the like
+            raise UserError(f"{p}: cannot read log: {exc}", 1) from None
+
+    def fraction(self) -> float | None:
+        f = self._text if self._text is not None else getattr(self.reader, "file", None)
+        try:
+            return min(1.0, f.tell() / self._size) if f is not None else None
+        except (OSError, ValueError, AttributeError):
+            return None
+
+    def __iter__(self) -> Iterator[can.Message]:
+        it = iter(self.reader)
+        try:
+            while True:
+                try:
+                    msg = next(it)
+                except StopIteration:
+                    break
+                except Exception as exc:  # truncated or corrupt data: stop with what was read
+                    if self.stats is not None:
+                        self.stats.read_error = f"{type(exc).__name__}: {exc}".strip()[:200]
+                    log.warning("%s: stopped reading: %s", self.path, exc)
+                    break
+                yield msg
+        finally:
+            try:
+                self.reader.stop()
+            except Exception:  # noqa: BLE001 - closing a broken file
+                pass
+
+
+def iter_log(path: str | Path, stats: LogStats | None = None) -> Iterator[can.Message]:
+    """Messages of a log file (see ``LogSource``)."""
+    return iter(LogSource(path, stats))
 
 
 def read_log(path: str | Path, contract: Contract | None = None, check_crc: bool = True) -> LogData:

@@ -59,24 +59,19 @@ def _do(args: argparse.Namespace) -> int:
 
 
 class _Progress:
-    """A progress bar from the reader's file position (text and BLF readers have one)."""
+    """A progress bar from the share of the file read (long logs on a terminal only)."""
 
-    def __init__(self, reader: Any, path: Path, quiet: bool) -> None:
-        self.reader, self.size = reader, max(1, path.stat().st_size)
-        self.quiet = quiet or self.size < 2_000_000 or not sys.stderr.isatty()
+    def __init__(self, source: Any, path: Path, quiet: bool) -> None:
+        self.source = source
+        self.quiet = quiet or path.stat().st_size < 2_000_000 or not sys.stderr.isatty()
         self.t0 = time.monotonic()
 
     def __call__(self, frames: int) -> None:
         if self.quiet:
             return
-        f = getattr(self.reader, "file", None)
-        try:
-            frac = min(1.0, f.tell() / self.size) if f is not None else 0.0
-        except (OSError, ValueError):
-            frac = 0.0
-        bar = "#" * int(30 * frac)
+        frac = self.source.fraction() or 0.0
         rate = frames / max(1e-6, time.monotonic() - self.t0)
-        sys.stderr.write(f"\r  [{bar:<30}] {frac * 100:5.1f} %  {frames} frames  {rate / 1000:.0f} k/s")
+        sys.stderr.write(f"\r  [{'#' * int(30 * frac):<30}] {frac * 100:5.1f} %  {frames} frames  {rate / 1000:.0f} k/s")
         sys.stderr.flush()
 
     def done(self) -> None:
@@ -85,19 +80,17 @@ class _Progress:
 
 
 def _replay_one(path: Path, args: argparse.Namespace, cfg, contract, smap) -> int:  # noqa: ANN001
-    from abs_testcell.logdata import LogStats, iter_log
+    from abs_testcell.logdata import LogSource, LogStats
 
     stats = LogStats()
-    if not path.exists():
-        raise UserError(f"{path}: log file not found", 2)
     t0 = time.perf_counter()
-    frames = list(iter_log(path, stats))
-    if not frames:
-        raise UserError(f"{path}: the log holds no frames{': ' + stats.read_error if stats.read_error else ''}", 1)
-    progress = _Progress(type("R", (), {"file": None})(), path, args.quiet)
-    res = replay(frames, cfg, contract, smap, progress=progress)
+    source = LogSource(path, stats)
+    progress = _Progress(source, path, args.quiet)
+    res = replay(source, cfg, contract, smap, progress=progress)
     wall = time.perf_counter() - t0
     progress.done()
+    if res.frames == 0:
+        raise UserError(f"{path}: the log holds no frames{': ' + stats.read_error if stats.read_error else ''}", 1)
     res.read_error = stats.read_error
     cmp = res.comparison(args.tolerance)
     agree = cmp.get("agree")
@@ -130,7 +123,7 @@ def _replay_one(path: Path, args: argparse.Namespace, cfg, contract, smap) -> in
         out.mkdir(parents=True, exist_ok=True)
         (out / "replay.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
         if not args.no_report:
-            _outputs(out, frames, res, contract)
+            _outputs(out, path, res, contract, smap)
     print(_line(summary, agree))
     if cmp.get("compared", 0) == 0:
         return 0 if smap is not None or res.logged_commands == 0 else 1
@@ -152,17 +145,22 @@ def _line(s: dict, agree: bool | None) -> str:
     return f"{s['log']}: {s['frames']} frames ({s['frames_per_s']} /s), {s['clock']} clock; {verdict}" + (f"; {bad}" if bad else "")
 
 
-def _outputs(out: Path, frames: list[can.Message], res, contract) -> None:  # noqa: ANN001
+def _outputs(out: Path, path: Path, res, contract, smap) -> None:  # noqa: ANN001
+    """report.json and report.png of the replay (the input with the recomputed controller
+    frames in place of the logged ones), and every decoded message as CSV."""
     from abs_testcell import report
-    from abs_testcell.logdata import read_messages
+    from abs_testcell.logdata import LogSource, read_messages
 
     abs_ids = {m.frame_id for m in contract.sent_by("ABS")}
-    merged = merged_log(frames, res.out_frames, abs_ids)
-    data = read_messages(merged, str(out / "replay"), contract)
+    source = LogSource(path)
+    frames: Any = source
+    if smap is not None:
+        frames = (f for m in source for f in (smap.translate(m) or ([m] if m.arbitration_id in contract.by_id else [])))
+    data = read_messages(merged_log(frames, res.out_frames, abs_ids), str(out / "replay"), contract)
     if data.has("PLANT_TRUTH"):
         m = report.compute(data, contract)
         report.write_json(m, out / "report.json")
-        report.plot(data, out / "report.png", title=f"replay of {out.name}")
+        report.plot(data, out / "report.png", title=f"replay of {path.name}")
     dec = out / "decoded"
     dec.mkdir(exist_ok=True)
     for name, ser in data.series.items():
