@@ -29,6 +29,9 @@ DEFAULT_MAX_FAIL = 5  # openpilot's MAX_BAD_COUNTER
 DEFAULT_MAX_DELTA_COUNTER = 1  # any skipped counter value is a jump
 
 
+_MISSING = object()
+
+
 class EncodeError(ValueError):
     """A signal value cannot be encoded (unknown name, missing, or not a number)."""
 
@@ -105,23 +108,16 @@ class Encoder:
         spec = self._specs[name]
         values: dict[str, Any] = {}
         for sig, lo, hi, labels, scale, offset in self._limits[name]:
-            try:
-                v = signals[sig]
-            except KeyError:
-                raise EncodeError(f"{name}: signal {sig} missing") from None
-            if type(v) is not float and type(v) is not int:
-                if isinstance(v, str):
-                    if v not in labels:
-                        raise EncodeError(f"{name}.{sig}: {v!r} is not in its value table")
-                    v = labels[v]
-                else:
-                    try:
-                        v = float(v)
-                    except (TypeError, ValueError):
-                        raise EncodeError(f"{name}.{sig}: {v!r} is not a number") from None
+            v = signals.get(sig, _MISSING)
+            t = type(v)
+            if t is not float and t is not int:
+                v = self._coerce(name, sig, v, labels)
             if v != v:
                 raise EncodeError(f"{name}.{sig}: NaN")
-            v = lo if v < lo else hi if v > hi else v
+            if v < lo:
+                v = lo
+            elif v > hi:
+                v = hi
             values[sig] = round((v - offset) / scale)  # cantools' scaled-to-raw rounding
         if len(signals) != len(values):
             unknown = sorted(s for s in signals if s not in values)
@@ -135,6 +131,19 @@ class Encoder:
         self._counters[name] = (own + 1) & 0x0F
         self.sent[name] += 1
         return buf
+
+    @staticmethod
+    def _coerce(name: str, sig: str, v: Any, labels: dict[str, int]) -> float:
+        if v is _MISSING:
+            raise EncodeError(f"{name}: signal {sig} missing")
+        if isinstance(v, str):
+            if v not in labels:
+                raise EncodeError(f"{name}.{sig}: {v!r} is not in its value table")
+            return labels[v]
+        try:
+            return float(v)
+        except (TypeError, ValueError):
+            raise EncodeError(f"{name}.{sig}: {v!r} is not a number") from None
 
     def encode(
         self, name: str, signals: Mapping[str, Any], timestamp: float = 0.0, counter: int | None = None

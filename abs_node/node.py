@@ -107,6 +107,7 @@ class AbsNode:
         self.view = CycleView()
         self.timing = Timing()
         self.cycle = 0
+        self.status_frames = True  # False: only VALVE_CMD (a replay that needs no report)
         self.last_trigger_updates = 0
         self.sim_now_ns: int | None = None
 
@@ -262,6 +263,9 @@ class AbsNode:
         view = self.view
         sup = self.sup
         enc = self.encoder
+        if not self.status_frames:
+            self.cycle += 1
+            return [self.command_frame(ws)]
         fault = sup.fault if sup.state == "FAULT" else "NONE"
         out = [
             enc.encode(

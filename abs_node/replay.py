@@ -193,8 +193,10 @@ def replay(
     signal_map: SignalMap | None = None,
     sim_clock: bool | None = None,
     progress: Callable[[int], None] | None = None,
+    status_frames: bool = True,
 ) -> ReplayResult:
-    """Run the controller over ``messages``; ``sim_clock`` None: decide from the first frames."""
+    """Run the controller over ``messages``; ``sim_clock`` None: decide from the first frames.
+    ``status_frames`` False recomputes only the valve commands (no report needs the rest)."""
     msgs = iter(messages)
     head: list[can.Message] = []
     if sim_clock is None:  # a lock-step log carries SIM_TIME frames from its first cycle on
@@ -208,6 +210,7 @@ def replay(
     if cfg.clock != clock:
         cfg = cfgmod.build(AbsConfig, {**cfgmod.to_dict(cfg), "clock": clock}, "replay")
     node = AbsNode(cfg, contract)
+    node.status_frames = status_frames
     res = ReplayResult(clock=clock)
     cmd = contract.message("VALVE_CMD")
     cmd_codec = Codec(cmd.cantools_message)

@@ -12,11 +12,10 @@ from __future__ import annotations
 import gzip
 import io
 import logging
-import re
 import zlib
 from dataclasses import dataclass, field
 from pathlib import Path
-from typing import Iterable, Iterator
+from typing import Any, Iterable, Iterator
 
 import can
 import numpy as np
@@ -75,13 +74,9 @@ class LogData:
             raise UserError(f"{self.path}: no {name} frames in the log", 1) from None
 
 
-# Line grammars of the text formats whose python-can readers stop at the first bad line;
-# lines that do not match are counted and skipped, so every good frame after them is used.
-# (python-can's ASC and TRC readers skip unreadable lines themselves.)
-_LINE = {
-    ".log": re.compile(r"^\s*\(\d+(?:\.\d+)?\)\s+\S+\s+[0-9A-Fa-f]{1,8}#(?:R\d*|#?[0-9A-Fa-f]*)(?:\s+[RT])?\s*$"),
-    ".csv": re.compile(r"^[^,]+,(?:0x[0-9A-Fa-f]+|\d+),[01],[01],[01],\d+,[A-Za-z0-9+/=]*\s*$"),
-}
+# The text formats whose python-can readers stop at the first bad line; their bad lines
+# are skipped and counted (python-can's ASC and TRC readers skip them themselves).
+_TEXT = (".log", ".csv")
 
 
 def _suffix(p: Path) -> tuple[str, bool]:
@@ -90,9 +85,9 @@ def _suffix(p: Path) -> tuple[str, bool]:
     return ((sfx[-2] if gz and len(sfx) > 1 else (sfx[-1] if sfx else "")).lower(), gz)
 
 
-def _clean_text(p: Path, kind: str, gz: bool, stats: LogStats | None) -> io.StringIO:
+def _read_lines(p: Path, gz: bool, stats: LogStats | None) -> list[str]:
     opener = gzip.open if gz else open
-    lines = []
+    lines: list[str] = []
     try:
         with opener(p, "rt", encoding="utf-8", errors="replace") as fh:  # type: ignore[operator]
             for line in fh:
@@ -100,18 +95,48 @@ def _clean_text(p: Path, kind: str, gz: bool, stats: LogStats | None) -> io.Stri
     except (EOFError, OSError, zlib.error) as exc:  # a compressed file cut short
         if stats is not None:
             stats.read_error = f"{type(exc).__name__}: {exc}".strip()[:200]
-    grammar = _LINE[kind]
-    keep = []
-    for i, line in enumerate(lines):
-        if not line.strip():
-            continue
-        if kind == ".csv" and i == 0 and line.startswith("timestamp"):
-            keep.append(line)
-        elif grammar.match(line):
-            keep.append(line if line.endswith("\n") else line + "\n")
-        elif stats is not None:
-            stats.corrupt_lines += 1
-    return io.StringIO("".join(keep))
+    return lines
+
+
+class _ResilientText:
+    """python-can's reader for a line-based format, restarted after each unreadable line
+    (its generator ends at the first exception): clean logs cost nothing extra."""
+
+    def __init__(self, lines: list[str], kind: str, stats: LogStats | None) -> None:
+        self.kind, self.stats = kind, stats
+        self.header = lines[0] if kind == ".csv" and lines and lines[0].startswith("timestamp") else None
+        body = lines[1:] if self.header is not None else lines
+        # one frame per non-empty line in both formats, so a failing frame names its line
+        self.lines = [ln if ln.endswith("\n") else ln + "\n" for ln in body if ln.strip()]
+        self.pos = 0
+        self.file = None
+
+    def _reader(self, start: int) -> Any:
+        text = io.StringIO(("" if self.header is None else self.header) + "".join(self.lines[start:]))
+        self.file = text
+        return can.io.CanutilsLogReader(text) if self.kind == ".log" else can.io.CSVReader(text)
+
+    def __iter__(self) -> Iterator[can.Message]:
+        start = 0
+        while start < len(self.lines):
+            n = 0
+            try:
+                for msg in self._reader(start):
+                    n += 1
+                    self.pos = start + n
+                    yield msg
+                return
+            except Exception:  # noqa: BLE001 - the line at start + n cannot be read
+                if self.stats is not None:
+                    self.stats.corrupt_lines += 1
+                start = start + n + 1
+                self.pos = start
+
+    def fraction(self) -> float:
+        return self.pos / max(1, len(self.lines))
+
+    def stop(self) -> None:
+        pass
 
 
 class LogSource:
@@ -126,12 +151,10 @@ class LogSource:
             raise UserError(f"{p}: log file not found", 2)
         self.path, self.stats = p, stats
         kind, gz = _suffix(p)
-        self._text: io.StringIO | None = None
+        self._text: _ResilientText | None = None
         try:
-            if kind in _LINE:
-                self._text = _clean_text(p, kind, gz, stats)
-                self._size = max(1, len(self._text.getvalue()))
-                self.reader = can.io.CanutilsLogReader(self._text) if kind == ".log" else can.io.CSVReader(self._text)
+            if kind in _TEXT:
+                self._text = self.reader = _ResilientText(_read_lines(p, gz, stats), kind, stats)
             else:
                 self._size = max(1, p.stat().st_size)
                 self.reader = can.LogReader(str(p))
@@ -143,7 +166,9 @@ class LogSource:
             raise UserError(f"{p}: cannot read log: {exc}", 1) from None
 
     def fraction(self) -> float | None:
-        f = self._text if self._text is not None else getattr(self.reader, "file", None)
+        if self._text is not None:
+            return self._text.fraction()
+        f = getattr(self.reader, "file", None)
         try:
             return min(1.0, f.tell() / self._size) if f is not None else None
         except (OSError, ValueError, AttributeError):

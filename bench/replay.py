@@ -66,7 +66,7 @@ def ours(path: Path, cfg_path: Path) -> tuple[float, int]:
     cfg = load_abs(cfg_path)
     c = load_contract()
     t0 = time.perf_counter()
-    res = replay(iter_log(path), cfg, c)
+    res = replay(iter_log(path), cfg, c, status_frames=False)  # as `abs-node replay LOG --no-report`
     rate = res.frames / (time.perf_counter() - t0)
     res.comparison(1.0)
     return rate, res.frames
@@ -76,6 +76,7 @@ def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--repeat", type=int, default=20, help="copies of a 4.8 s stop (20: 96 s of traffic)")
     ap.add_argument("--formats", nargs="+", default=["log", "asc", "blf", "csv", "trc"])
+    ap.add_argument("--trials", type=int, default=4)
     a = ap.parse_args()
     tmp = Path(tempfile.mkdtemp())
     run = run_inproc("fig5_dry_slip010", tmp / "run")
@@ -88,8 +89,12 @@ def main() -> None:
             with can.Logger(str(path)) as w:
                 for m in can.LogReader(str(base_log)):
                     w.on_message_received(m)
-        b = max(baseline(path) for _ in range(2))
-        r, n = max((ours(path, tmp / "run" / "abs_node.yaml") for _ in range(2)), key=lambda x: x[0])
+        bs, rs = [], []
+        for _ in range(a.trials):  # interleaved, best of each: this machine's speed drifts
+            bs.append(baseline(path))
+            rs.append(ours(path, tmp / "run" / "abs_node.yaml"))
+        b = max(bs)
+        r, n = max(rs, key=lambda x: x[0])
         rows[fmt] = {"frames": n, "baseline_fps": round(b), "replay_fps": round(r), "ratio": round(r / b, 3)}
     print(json.dumps({"benchmark": "replay", "frames_per_log": frames, "formats": rows, "goal_ratio": 0.5}, indent=2))
 

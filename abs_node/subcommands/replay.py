@@ -86,7 +86,7 @@ def _replay_one(path: Path, args: argparse.Namespace, cfg, contract, smap) -> in
     t0 = time.perf_counter()
     source = LogSource(path, stats)
     progress = _Progress(source, path, args.quiet)
-    res = replay(source, cfg, contract, smap, progress=progress)
+    res = replay(source, cfg, contract, smap, progress=progress, status_frames=not (args.no_report or not args.out))
     wall = time.perf_counter() - t0
     progress.done()
     if res.frames == 0:
