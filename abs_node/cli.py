@@ -7,14 +7,14 @@ import argparse
 from abs_common.cli import add_common_arguments, setup_logging
 from abs_common.errors import run_cli
 
-from .subcommands import replay, run
+from .subcommands import monitor, replay, run
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="abs-node", description=__doc__)
     add_common_arguments(p)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for mod in (run, replay):
+    for mod in (run, replay, monitor):
         mod.add_subparser(sub)
     return p
 

@@ -32,14 +32,18 @@ class LoopStats:
     compute_us: list[float] | None = None
 
 
-def send_all(bus: can.BusABC, frames: list[can.Message], stats: LoopStats) -> None:
+def send_all(bus: can.BusABC, frames: list[can.Message], stats: LoopStats) -> bool:
+    """Send the cycle's frames; False if any failed (counted, never blocks the loop)."""
+    ok = True
     for m in frames:
         try:
             bus.send(m, timeout=0.002)
             stats.frames_out += 1
-        except can.CanError as exc:  # full queue (ENOBUFS) or bus error: counted, never blocks the loop
+        except can.CanError as exc:  # full queue (ENOBUFS), bus-off, a closed bus
             stats.send_errors += 1
+            ok = False
             log.debug("send failed: %s", exc)
+    return ok
 
 
 def run(bus: can.BusABC, node: AbsNode, stop: threading.Event, keep_times: bool = False) -> LoopStats:
@@ -66,7 +70,7 @@ def run(bus: can.BusABC, node: AbsNode, stop: threading.Event, keep_times: bool 
                 continue
             step_now = now if wall else (node.sim_now_ns or 0)
             frames = node.step(step_now)
-            send_all(bus, frames, stats)
+            node.sent(send_all(bus, frames, stats))
             t1 = time.perf_counter_ns()
             compute_us = (t1 - t0) / 1000.0
             sent = time.monotonic_ns()
@@ -79,7 +83,7 @@ def run(bus: can.BusABC, node: AbsNode, stop: threading.Event, keep_times: bool 
             watchdog_at = now + period_ns + period_ns // 2
         elif wall and watchdog_at is not None and now >= watchdog_at:
             frames = node.step(now)
-            send_all(bus, frames, stats)
+            node.sent(send_all(bus, frames, stats))
             stats.watchdog_steps += 1
             watchdog_at = now + period_ns
     # leave the valves de-energised: base braking

@@ -27,6 +27,15 @@ TX_STATUS = "ABS_STATUS"
 TX_DIAG = ("ABS_DIAG", "ABS_TIMING")
 TX_CMD = "VALVE_CMD"
 SUFFIX = ("_F", "_R")
+# SocketCAN error frames (linux/can/error.h): error class in the ID, controller status in data[1]
+CAN_ERR_CRTL = 0x004
+CAN_ERR_BUSOFF = 0x040
+CAN_ERR_RESTARTED = 0x100
+CAN_ERR_CRTL_WARNING = 0x04 | 0x08  # RX or TX error counter at 96
+CAN_ERR_CRTL_PASSIVE = 0x10 | 0x20  # RX or TX error counter at 128
+CAN_ERR_CRTL_ACTIVE = 0x40  # back to error-active
+BUS_STATES = ("ERROR_ACTIVE", "ERROR_WARNING", "ERROR_PASSIVE", "BUS_OFF")
+TX_FAILURE_CYCLES = 3  # consecutive cycles whose command could not be sent
 MAX_HOLD = 3  # periods a stale wheel speed may hold the valves before the law steps anyway
 CONTROLLER_TYPE = {
     "robust": 0,
@@ -107,6 +116,10 @@ class AbsNode:
         self.view = CycleView()
         self.timing = Timing()
         self.cycle = 0
+        self.bus_state = 0  # index into BUS_STATES
+        self.bus_errors = {name: 0 for name in BUS_STATES}
+        self.restarts = 0
+        self.tx_fail_streak = 0
         self.status_frames = True  # False: only VALVE_CMD (a replay that needs no report)
         self.last_trigger_updates = 0
         self.sim_now_ns: int | None = None
@@ -119,6 +132,8 @@ class AbsNode:
         With the sim clock ``now_ns`` is not used: every check runs on simulation
         time (a SIM_TIME frame on its own time, other frames on the last one's), so
         a slow machine cannot turn lock-step into timeouts."""
+        if msg.is_error_frame:
+            self._bus_error(msg)
         if self.cfg.clock == "sim":
             if msg.arbitration_id == self.sim_time_id and len(msg.data) == self.sim_spec.dlc:
                 t_sim = int(self._sim_codec.decode(msg.data)["SimTimeUs"]) * 1000
@@ -148,6 +163,10 @@ class AbsNode:
         pressure = self._pressures(bs)
         braking = (ctl[0].active or pressure[0] > 2.0, ctl[1].active or pressure[1] > 2.0)
         released = (ctl[0].active and ctl[0].u < -0.5, ctl[1].active and ctl[1].u < -0.5)
+        if self.bus_state == 3:
+            self.supervisor.trip(sup, "BUS_OFF", now_ns)
+        elif self.tx_fail_streak >= TX_FAILURE_CYCLES:
+            self.supervisor.trip(sup, "TX_FAILURE", now_ns)
         self.supervisor.check(sup, p, now_ns, fresh, view.v_est, braking, released, self.timing.last_late, dt)
         if sup.state in ("INIT", "FAULT") or not (ws and vm and bs):
             for c in ctl:
@@ -241,6 +260,31 @@ class AbsNode:
             sup.state = "ACTIVE" if not view.passive else "READY"
         return self._frames(ws)
 
+    def _bus_error(self, msg: can.Message) -> None:
+        """Track the CAN controller's state from error frames. Bus-off is a fault (the
+        supervisor trips BUS_OFF); a restart re-synchronises the receive counters."""
+        cls = msg.arbitration_id
+        status = msg.data[1] if len(msg.data) > 1 else 0
+        if cls & CAN_ERR_BUSOFF:
+            self.bus_state = 3
+        elif cls & CAN_ERR_RESTARTED:
+            self.bus_state = 0
+            self.restarts += 1
+            self.parser.resync()  # the frames that arrive next start a new counter sequence
+        elif cls & CAN_ERR_CRTL:
+            if self.bus_state != 3:  # only a restart ends bus-off
+                if status & CAN_ERR_CRTL_PASSIVE:
+                    self.bus_state = 2
+                elif status & CAN_ERR_CRTL_WARNING:
+                    self.bus_state = 1
+                elif status & CAN_ERR_CRTL_ACTIVE:
+                    self.bus_state = 0
+        self.bus_errors[BUS_STATES[self.bus_state]] += 1
+
+    def sent(self, ok: bool) -> None:
+        """The loop reports whether the cycle's command went out (ENOBUFS, bus-off...)."""
+        self.tx_fail_streak = 0 if ok else self.tx_fail_streak + 1
+
     def _pressures(self, bs: dict[str, float]) -> tuple[float, float]:
         """Brake pressure per wheel: the caliper sensors, or the master cylinder's."""
         if not bs:
@@ -288,6 +332,7 @@ class AbsNode:
                     "ABS_DIAG",
                     {
                         "SpeedSource": 1 if cfg.estimator.source == "drum" else 0,
+                        "BusState": self.bus_state,
                         "ControllerType": CONTROLLER_TYPE[cfg.controller.law],
                         "TargetSlip_F": cfg.front.target_slip if not self.ctl[0].mode == SPIN else cfg.front.spin_target_slip,
                         "TargetSlip_R": cfg.rear.target_slip if not self.ctl[1].mode == SPIN else cfg.rear.spin_target_slip,
