@@ -13,11 +13,12 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import can
 
-from .node import AbsNode
+from .node import BUS_STATES, AbsNode
 
 log = logging.getLogger(__name__)
 
@@ -46,13 +47,22 @@ def send_all(bus: can.BusABC, frames: list[can.Message], stats: LoopStats) -> bo
     return ok
 
 
-def run(bus: can.BusABC, node: AbsNode, stop: threading.Event, keep_times: bool = False) -> LoopStats:
+def run(
+    bus: can.BusABC,
+    node: AbsNode,
+    stop: threading.Event,
+    keep_times: bool = False,
+    tick: Callable[[int], None] | None = None,
+) -> LoopStats:
+    """The process loop: receive, feed, step on the trigger (or the watchdog), send.
+    ``tick(now_ns)``, if given, runs every iteration (the systemd watchdog ping)."""
     cfg = node.cfg
     period_ns = int(round(cfg.dt * 1e9))
     deadline_ns = int(round(cfg.deadline_ms * 1e6))
     stats = LoopStats(compute_us=[] if keep_times else None)
     wall = cfg.clock == "wall"
     watchdog_at = None
+    events = _Events(node)
     while not stop.is_set():
         timeout = 0.1
         if wall and watchdog_at is not None:
@@ -63,29 +73,60 @@ def run(bus: can.BusABC, node: AbsNode, stop: threading.Event, keep_times: bool 
             log.warning("receive failed: %s", exc)
             msg = None
         now = time.monotonic_ns()
+        if tick is not None:
+            tick(now)
         if msg is not None:
             stats.frames_in += 1
             t0 = time.perf_counter_ns()
-            if not node.feed(msg, now):
+            if node.feed(msg, now):
+                step_now = now if wall else (node.sim_now_ns or 0)
+                frames = node.step(step_now)
+                node.sent(send_all(bus, frames, stats))
+                t1 = time.perf_counter_ns()
+                compute_us = (t1 - t0) / 1000.0
+                sent = time.monotonic_ns()
+                # lateness against the wall clock means nothing in lock-step: only the wall clock has deadlines
+                lateness_us = (sent - now - deadline_ns) / 1000.0 if wall else -1.0
+                node.timing.record(compute_us, lateness_us)
+                stats.cycles += 1
+                if stats.compute_us is not None:
+                    stats.compute_us.append(compute_us)
+                watchdog_at = now + period_ns + period_ns // 2
+                events.check()
                 continue
-            step_now = now if wall else (node.sim_now_ns or 0)
-            frames = node.step(step_now)
-            node.sent(send_all(bus, frames, stats))
-            t1 = time.perf_counter_ns()
-            compute_us = (t1 - t0) / 1000.0
-            sent = time.monotonic_ns()
-            # lateness against the wall clock means nothing in lock-step: only the wall clock has deadlines
-            lateness_us = (sent - now - deadline_ns) / 1000.0 if wall else -1.0
-            node.timing.record(compute_us, lateness_us)
-            stats.cycles += 1
-            if stats.compute_us is not None:
-                stats.compute_us.append(compute_us)
-            watchdog_at = now + period_ns + period_ns // 2
-        elif wall and watchdog_at is not None and now >= watchdog_at:
+        # no trigger frame (silence, or only other frames such as error frames): the watchdog steps
+        if wall and watchdog_at is not None and now >= watchdog_at:
             frames = node.step(now)
             node.sent(send_all(bus, frames, stats))
             stats.watchdog_steps += 1
             watchdog_at = now + period_ns
+            events.check()
     # leave the valves de-energised: base braking
     send_all(bus, [node.passive_command()], stats)
     return stats
+
+
+class _Events:
+    """Logs the node's state changes (supervisor state, fault code, CAN controller
+    state) once each, for the journal of a service."""
+
+    def __init__(self, node: AbsNode) -> None:
+        self.node = node
+        self.last = self._now()
+
+    def _now(self) -> tuple[str, str, int]:
+        n = self.node
+        return n.sup.state, n.sup.fault, n.bus_state
+
+    def check(self) -> None:
+        cur = self._now()
+        if cur == self.last:
+            return
+        (s0, f0, b0), (s1, f1, b1) = self.last, cur
+        self.last = cur
+        if b1 != b0:
+            log.warning("CAN controller %s -> %s", BUS_STATES[b0], BUS_STATES[b1])
+        if s1 == "FAULT" and (s0 != "FAULT" or f1 != f0):
+            log.warning("FAULT %s: valves passive (base braking)", f1)
+        elif s0 != s1:
+            (log.warning if s0 == "FAULT" else log.info)("state %s -> %s", s0, s1)

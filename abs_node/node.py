@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 
 import can
 
+from abs_common import errframes
 from abs_common.dbc import Contract, load_contract
 from abs_common.e2e import Profile2
 from abs_common.wire import OK, Codec, Encoder, Parser
@@ -27,14 +28,7 @@ TX_STATUS = "ABS_STATUS"
 TX_DIAG = ("ABS_DIAG", "ABS_TIMING")
 TX_CMD = "VALVE_CMD"
 SUFFIX = ("_F", "_R")
-# SocketCAN error frames (linux/can/error.h): error class in the ID, controller status in data[1]
-CAN_ERR_CRTL = 0x004
-CAN_ERR_BUSOFF = 0x040
-CAN_ERR_RESTARTED = 0x100
-CAN_ERR_CRTL_WARNING = 0x04 | 0x08  # RX or TX error counter at 96
-CAN_ERR_CRTL_PASSIVE = 0x10 | 0x20  # RX or TX error counter at 128
-CAN_ERR_CRTL_ACTIVE = 0x40  # back to error-active
-BUS_STATES = ("ERROR_ACTIVE", "ERROR_WARNING", "ERROR_PASSIVE", "BUS_OFF")
+BUS_STATES = errframes.STATES
 TX_FAILURE_CYCLES = 3  # consecutive cycles whose command could not be sent
 MAX_HOLD = 3  # periods a stale wheel speed may hold the valves before the law steps anyway
 CONTROLLER_TYPE = {
@@ -263,22 +257,10 @@ class AbsNode:
     def _bus_error(self, msg: can.Message) -> None:
         """Track the CAN controller's state from error frames. Bus-off is a fault (the
         supervisor trips BUS_OFF); a restart re-synchronises the receive counters."""
-        cls = msg.arbitration_id
-        status = msg.data[1] if len(msg.data) > 1 else 0
-        if cls & CAN_ERR_BUSOFF:
-            self.bus_state = 3
-        elif cls & CAN_ERR_RESTARTED:
-            self.bus_state = 0
+        self.bus_state, restarted = errframes.controller_state(msg, self.bus_state)
+        if restarted:
             self.restarts += 1
             self.parser.resync()  # the frames that arrive next start a new counter sequence
-        elif cls & CAN_ERR_CRTL:
-            if self.bus_state != 3:  # only a restart ends bus-off
-                if status & CAN_ERR_CRTL_PASSIVE:
-                    self.bus_state = 2
-                elif status & CAN_ERR_CRTL_WARNING:
-                    self.bus_state = 1
-                elif status & CAN_ERR_CRTL_ACTIVE:
-                    self.bus_state = 0
         self.bus_errors[BUS_STATES[self.bus_state]] += 1
 
     def sent(self, ok: bool) -> None:

@@ -93,7 +93,7 @@ class Supervisor:
             st.fault = code
             st.fault_wheel = wheel
             st.fault_time_ns = now_ns
-            st.good_since_ns = None
+        st.good_since_ns = None  # a fault seen again restarts the recovery time
         st.faults_seen[code] = st.faults_seen.get(code, 0) + 1
 
     def message_fault(self, parser: Parser, now_ns: int) -> str | None:

@@ -7,14 +7,14 @@ import argparse
 from abs_common.cli import add_common_arguments, setup_logging
 from abs_common.errors import run_cli
 
-from .subcommands import compare, report, run, scenarios
+from .subcommands import compare, errsim, report, run, scenarios
 
 
 def build_parser() -> argparse.ArgumentParser:
     p = argparse.ArgumentParser(prog="abs-testcell", description=__doc__)
     add_common_arguments(p)
     sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
-    for mod in (run, report, compare, scenarios):
+    for mod in (run, report, compare, scenarios, errsim):
         mod.add_subparser(sub)
     return p
 

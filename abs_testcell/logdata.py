@@ -23,6 +23,8 @@ import numpy as np
 from abs_common.dbc import Contract, load_contract
 from abs_common.e2e import Profile2
 from abs_common.errors import UserError
+
+from .candump import error_line
 from abs_common.wire import Codec
 
 log = logging.getLogger(__name__)
@@ -124,6 +126,9 @@ class _ResilientText:
                 for msg in self._reader(start):
                     n += 1
                     self.pos = start + n
+                    if self.kind == ".log" and (msg.is_error_frame or msg.is_extended_id):
+                        # an error frame, which python-can's reader mangles: read it as candump wrote it
+                        msg = error_line(self.lines[start + n - 1]) or msg
                     yield msg
                 return
             except Exception:  # noqa: BLE001 - the line at start + n cannot be read

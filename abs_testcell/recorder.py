@@ -15,6 +15,7 @@ the receive timestamps are kept.
 
 from __future__ import annotations
 
+import gzip
 import threading
 from dataclasses import dataclass
 from pathlib import Path
@@ -22,6 +23,8 @@ from pathlib import Path
 import can
 
 from abs_common.dbc import Contract
+
+from .candump import CandumpWriter
 
 STEP = 1e-5  # 10 us between frames of one cycle in lock-step logs
 
@@ -34,10 +37,22 @@ class Progress:
     frames: int = 0
 
 
+def open_writer(path: str) -> can.Listener:
+    """python-can's writer for the file's suffix; candump logs (``.log``, ``.log.gz``)
+    through ``CandumpWriter``, which keeps error frames whole."""
+    p = Path(path)
+    sfx = [s.lower() for s in p.suffixes[-2:]]
+    if sfx[-1:] == [".log"]:
+        return CandumpWriter(path)
+    if sfx == [".log", ".gz"]:
+        return CandumpWriter(gzip.open(path, "wt", encoding="utf-8"))
+    return can.Logger(path)
+
+
 class Recorder(can.Listener):
     def __init__(self, path: str | Path, contract: Contract, lockstep: bool) -> None:
         self.path = str(path)
-        self.writer = can.Logger(self.path)
+        self.writer = open_writer(self.path)
         self.lockstep = lockstep
         self.contract = contract
         self.plant_ids = {m.frame_id for m in contract.sent_by("PLANT")}

@@ -38,6 +38,7 @@ WHEELS = ("front", "rear")
 SUFFIX = ("_F", "_R")
 LOCK_MIN_SPEED = 2.0
 EST_MIN_SPEED = 2.0
+FAULT_STATE = 3  # ABS_STATUS.State FAULT
 
 
 def _hold(t_src: np.ndarray, v_src: np.ndarray, t: np.ndarray, default: float = 0.0) -> np.ndarray:
@@ -155,12 +156,15 @@ def compute(data: LogData, contract: Contract | None = None) -> dict[str, Any]:
     if status is not None and len(status):
         vt = np.interp(status.t, t, v)
         m = (status.t >= t_p) & (status.t <= t[k1]) & (vt >= EST_MIN_SPEED)
-        if np.any(m):
-            e = status.get("VehSpeedEst")[m] - vt[m]
+        # in FAULT the estimate steers nothing (valves passive): it is not scored there
+        in_fault = status.get("State") == FAULT_STATE
+        if np.any(m & ~in_fault):
+            e = status.get("VehSpeedEst")[m & ~in_fault] - vt[m & ~in_fault]
             out["speed_estimate"] = {
                 "rms_error_mps": _num(np.sqrt(np.mean(e**2))),
                 "max_abs_error_mps": _num(np.max(np.abs(e))),
-                "max_relative_error": _num(np.max(np.abs(e) / vt[m])),
+                "max_relative_error": _num(np.max(np.abs(e) / vt[m & ~in_fault])),
+                "fault_samples_excluded": int(np.count_nonzero(m & in_fault)),
             }
         codes = np.where(status.t <= t[-1], status.get("FaultCode"), 0)  # while the plant ran
         nz = np.nonzero(codes > 0)[0]
@@ -282,7 +286,10 @@ def table(metrics: dict[str, Any]) -> str:
         )
     se = metrics.get("speed_estimate")
     if se:
-        lines.append(f"speed estimate      max error {se['max_relative_error'] * 100:.2f} % ({se['max_abs_error_mps']:.3f} m/s), rms {se['rms_error_mps']:.3f} m/s")
+        lines.append(
+            f"speed estimate      max error {se['max_relative_error'] * 100:.2f} % ({se['max_abs_error_mps']:.3f} m/s), rms {se['rms_error_mps']:.3f} m/s"
+            + (" (outside FAULT)" if se.get("fault_samples_excluded") else "")
+        )
     ts = metrics.get("timing_stats", {})
     if "latency_ms_p99" in ts:
         lines.append(f"latency sensor->cmd p50 {ts['latency_ms_p50']:.3f} ms  p99 {ts['latency_ms_p99']:.3f} ms  late cycles {ts.get('late_cycles', '-')}")

@@ -10,6 +10,7 @@ command and exits 0) and closes the log.
 
 from __future__ import annotations
 
+import ctypes
 import os
 import random
 import signal
@@ -84,6 +85,16 @@ def _bus_args(interface: str, channel: str | None, kwargs: dict[str, Any]) -> li
     return args
 
 
+def _die_with_parent() -> None:
+    """In the child before exec: SIGTERM it when the runner dies, even by SIGKILL, so
+    that no orphaned node keeps talking on the bus (Linux prctl PR_SET_PDEATHSIG)."""
+    try:
+        libc = ctypes.CDLL(None, use_errno=True)
+        libc.prctl(1, signal.SIGTERM, 0, 0, 0)  # PR_SET_PDEATHSIG = 1
+    except (OSError, AttributeError):  # not Linux: best effort
+        pass
+
+
 def _terminate(proc: subprocess.Popen, grace: float = 10.0) -> int:
     if proc.poll() is None:
         proc.send_signal(signal.SIGTERM)
@@ -139,6 +150,7 @@ def run_scenario(
         stdout=subprocess.DEVNULL,
         stderr=abs_err,
         env=env,
+        preexec_fn=_die_with_parent,
     )
     plant_proc: subprocess.Popen | None = None
     recorder: Recorder | None = None
@@ -160,7 +172,7 @@ def run_scenario(
             "--config", str(out / "plant.yaml"), "--scenario", str(out / "scenario.yaml"),
             "--realtime" if realtime else "--lockstep",
         ] + busargs + (rt_args[1] if realtime else [])
-        plant_proc = subprocess.Popen(plant_cmd, stdout=subprocess.DEVNULL, stderr=plant_err, env=env)
+        plant_proc = subprocess.Popen(plant_cmd, stdout=subprocess.DEVNULL, stderr=plant_err, env=env, preexec_fn=_die_with_parent)
         limit = time.monotonic() + startup_timeout + scenario.duration_s * (1.5 if realtime else 60.0)
         last = 0.0
         while plant_proc.poll() is None:

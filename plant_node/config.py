@@ -9,6 +9,7 @@ from typing import Any, Literal
 from abs_common import config as cfgmod
 from abs_common.config import ConfigError, deep_merge, field
 from abs_common.dbc import data_dir
+from abs_common.errframes import check_condition
 from abs_common.netcfg import BusConfig, WireConfig
 
 from .tyre import PRESETS, Surface
@@ -197,6 +198,7 @@ FAULT_KINDS = (
     "counter_jump",
     "wrong_dlc",
     "command_loss",
+    "bus_error",
 )
 
 
@@ -216,12 +218,20 @@ class FaultConfig:
         "counter_jump",
         "wrong_dlc",
         "command_loss",
+        "bus_error",
     ]
     at_s: float = field(ge=0)
     duration_s: float | None = field(None, gt=0, doc="default: until the end of the run")
     wheel: Literal["front", "rear"] = "front"
     message: str = field("WHEEL_SPEEDS", doc="frame the wire faults apply to ('sensors' = all sensor frames)")
     value: float = field(0.0, doc="spike size in rad/s, bias jump in g")
+    conditions: tuple[str, ...] = field((), doc="bus_error: the error frame's conditions, canerrsim's names (BusOff, Restarted, TxPassive...)")
+
+    def __post_init__(self) -> None:
+        for c in self.conditions:
+            check_condition(c)
+        if self.kind == "bus_error" and not self.conditions:
+            raise ValueError("a bus_error fault needs conditions, e.g. [BusOff]")
 
     def active(self, t: float) -> bool:
         return t >= self.at_s and (self.duration_s is None or t < self.at_s + self.duration_s)

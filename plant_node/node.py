@@ -25,6 +25,7 @@ from typing import Callable
 
 import can
 
+from abs_common.errframes import error_frame
 from abs_common.dbc import Contract, load_contract
 from abs_common.e2e import Profile2
 from abs_common.wire import OK, Encoder, Parser
@@ -79,6 +80,7 @@ class PlantNode:
         self.cmd_id = self.contract.message("VALVE_CMD").frame_id
         self.stats = PlantStats()
         self._frozen: dict[str, int] = {}
+        self._errors_sent: set[int] = set()
         core.warm_up()
 
     @property
@@ -95,6 +97,11 @@ class PlantNode:
             names.append("SIM_TIME")
         out = []
         faults = cell.faults()
+        for f in faults:
+            if f.kind == "bus_error" and id(f) not in self._errors_sent:
+                # the node's CAN controller reports a state change: one error frame, first in the cycle
+                self._errors_sent.add(id(f))
+                out.append(error_frame(f.conditions))
         for name in names:
             if name == "SIM_TIME":
                 sig = {"SimTimeUs": int(round(t * 1e6))}

@@ -10,6 +10,7 @@ from abs_common.cli import mark_ready, stop_on_signals
 from abs_common.config import ConfigError
 
 from abs_common import realtime
+from abs_common.sdnotify import Notifier
 
 from .. import loop
 from ..config import LAWS, load_abs
@@ -52,7 +53,10 @@ def _do(args: argparse.Namespace) -> int:
     try:
         rt_report = realtime.apply(cfg.realtime)
         mark_ready(args.ready_file, why)
-        st = loop.run(bus, node, stop)
+        sd = Notifier()
+        sd.ready(f"{cfg.controller.law} law on {why}; real time: {rt_report.line()}")
+        st = loop.run(bus, node, stop, tick=sd.tick if sd.ping_ns else None)
+        sd.stopping()
     finally:
         bus.shutdown()
     if not args.quiet:
