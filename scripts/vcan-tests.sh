@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Run the tests marked vcan on a real SocketCAN vcan0: directly where the kernel can
 # give one, otherwise inside a throwaway VM (virtme-ng, software-emulated). Fails if the
-# vcan tests did not all run and pass.
+# vcan tests did not all run and pass. VCAN_K=expr runs only the tests pytest -k selects.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 ROOT=$PWD
@@ -21,7 +21,7 @@ make_vcan() {
 
 if have_vcan || { make_vcan && have_vcan; }; then
   echo "vcan-tests: vcan0 available here, running directly" >&2
-  "$PY" -m pytest $(grep -l "mark.vcan" tests/test_*.py) -m vcan -p no:cacheprovider --junitxml="$RES/junit.xml" || true
+  "$PY" -m pytest $(grep -l "mark.vcan" tests/test_*.py) -m vcan ${VCAN_K:+-k "$VCAN_K"} -p no:cacheprovider --junitxml="$RES/junit.xml" || true
 else
   echo "vcan-tests: no vcan here; running them inside a virtme-ng VM" >&2
   need=()
@@ -41,7 +41,7 @@ else
   KERNEL=$(ls -1 /boot/vmlinuz-* | sort -V | tail -n 1)
   t0=$(date +%s)
   "$ROOT/.venv/bin/vng" --disable-kvm --force-9p --cpus 2 --memory 2G --cwd "$ROOT" --rwdir "$RES" \
-    --run "$KERNEL" --exec "sh $ROOT/scripts/vm-inner.sh $ROOT $RES" > "$RES/console.log" 2>&1 < /dev/null || true
+    --run "$KERNEL" --exec "sh $ROOT/scripts/vm-inner.sh $ROOT $RES '${VCAN_K:-}'" > "$RES/console.log" 2>&1 < /dev/null || true
   echo "vcan-tests: VM finished in $(( $(date +%s) - t0 )) s" >&2
   if [ -f "$RES/pytest.out" ]; then cat "$RES/pytest.out"; else tail -n 30 "$RES/console.log" >&2; fi
 fi

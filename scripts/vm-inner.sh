@@ -3,14 +3,15 @@
 # the host's files read-only; $2 is the one writable directory.
 ROOT=$1
 RES=$2
+FILTER=$3   # optional pytest -k expression
 modprobe vcan
 modprobe can-raw 2>/dev/null
 modprobe can-bcm 2>/dev/null
 ip link add dev vcan0 type vcan
 ip link set up vcan0
-export HOME=$RES/tmp TMPDIR=$RES/tmp PYTHONDONTWRITEBYTECODE=1 NUMBA_CACHE_DIR=$RES/numba MPLCONFIGDIR=$RES/tmp
+export ABS_EMULATED_GUEST=1 HOME=$RES/tmp TMPDIR=$RES/tmp PYTHONDONTWRITEBYTECODE=1 NUMBA_CACHE_DIR=$RES/numba MPLCONFIGDIR=$RES/tmp
 cd "$ROOT"
 FILES=$(grep -l "mark.vcan" tests/test_*.py)
-"$ROOT/.venv/bin/python" -m pytest $FILES -m vcan -p no:cacheprovider --basetemp="$RES/tmp/pytest" \
+"$ROOT/.venv/bin/python" -m pytest $FILES -m vcan ${FILTER:+-k "$FILTER"} -p no:cacheprovider --basetemp="$RES/tmp/pytest" \
   --junitxml="$RES/junit.xml" -q > "$RES/pytest.out" 2>&1
 echo $? > "$RES/rc"

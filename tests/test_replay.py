@@ -4,6 +4,7 @@ from __future__ import annotations
 
 import gzip
 import json
+import os
 import subprocess
 import sys
 import time
@@ -160,11 +161,11 @@ def test_damaged_log_counts_and_uses_every_good_frame(lockstep_run, tmp_path):
     assert json.loads((tmp_path / "gz" / "replay.json").read_text())["damage"]["read_error"]
 
 
-def drive_node(tmp_path, lockstep_run, busargs, monitor_args):
+def drive_node(tmp_path, lockstep_run, busargs, monitor_args, node_args=()):
     """--to-bus plays a real-time capture onto a bus on which a wall-clock abs-node runs."""
     log, _ = lockstep_run
     ready = tmp_path / "ready"
-    node = subprocess.Popen([sys.executable, "-m", "abs_node.cli", "run", *busargs, "--ready-file", str(ready)],
+    node = subprocess.Popen([sys.executable, "-m", "abs_node.cli", "run", *busargs, *node_args, "--ready-file", str(ready)],
                             cwd=ROOT, stderr=subprocess.PIPE, text=True)
     mon = subprocess.Popen([sys.executable, str(ROOT / "tests" / "peers" / "count_peer.py"), *monitor_args, "--seconds", "60"],
                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
@@ -205,4 +206,13 @@ def test_to_bus_drives_a_running_node_udp(tmp_path, lockstep_run, udp_port):
 @pytest.mark.vcan
 def test_to_bus_drives_a_running_node_vcan(tmp_path, lockstep_run, vcan):
     args = ["-i", "socketcan", "-c", vcan]
-    check_driven(drive_node(tmp_path, lockstep_run, args, ["-i", "socketcan", "-c", vcan]))
+    node_args = []
+    if os.environ.get("ABS_EMULATED_GUEST"):
+        # The software-emulated VM runs about ten times slower than the host, so three
+        # Python processes cannot hold 5 ms real time there: the 15 ms input timeout would
+        # trip on scheduling gaps alone. This test is about the SocketCAN path of --to-bus;
+        # real-time input timing is checked on the host (the udp test above).
+        cfg = tmp_path / "slow_guest.yaml"
+        cfg.write_text("wire:\n  timeout_cycles: 100\n  max_fail: 50\ndeadline_ms: 50\n")
+        node_args = ["--config", str(cfg)]
+    check_driven(drive_node(tmp_path, lockstep_run, args, ["-i", "socketcan", "-c", vcan], node_args))

@@ -18,7 +18,7 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p = sub.add_parser("monitor", help="show the controller's live state from its frames")
     p.add_argument("--interval", type=float, default=0.2, help="refresh period, s")
     p.add_argument("--once", action="store_true", help="print one snapshot once every frame kind was seen, then exit")
-    p.add_argument("--duration", type=float, help="stop after this many seconds")
+    p.add_argument("--duration", type=float, help="stop after this many seconds (with --once: give up after it, default 10)")
     add_bus_arguments(p)
     p.set_defaults(func=_do)
 
@@ -62,7 +62,8 @@ def _do(args: argparse.Namespace) -> int:
     tty = sys.stdout.isatty() and not args.once
     counts = {n: 0 for n in WATCH}
     t0 = last = time.monotonic()
-    end = None if args.duration is None else t0 + args.duration
+    duration = 10.0 if (args.once and args.duration is None) else args.duration
+    end = None if duration is None else t0 + duration
     print(f"abs-node monitor on {why}", file=sys.stderr)
     try:
         while not stop.is_set() and (end is None or time.monotonic() < end):
@@ -77,6 +78,11 @@ def _do(args: argparse.Namespace) -> int:
                 rate = {k: v / max(1e-3, now - t0) for k, v in counts.items()}
                 print("\n".join(_fmt(c, par, rate)))
                 return 0
+            if args.once and end is not None and now >= end - args.interval:
+                missing = ", ".join(k for k, v in counts.items() if not v)
+                print("\n".join(_fmt(c, par, {k: v / max(1e-3, now - t0) for k, v in counts.items()})))
+                print(f"error: not seen within {duration:g} s: {missing} (frames rejected: {par.rejected()})", file=sys.stderr)
+                return 1
             if now - last >= args.interval and not args.once:
                 rate = {k: v / max(1e-3, now - last) for k, v in counts.items()}
                 counts = dict.fromkeys(counts, 0)
