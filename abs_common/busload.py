@@ -12,6 +12,7 @@ from dataclasses import dataclass
 from .dbc import Contract
 
 LOCKSTEP_ONLY = ("SIM_TIME",)
+AUTH_ONLY = ("VALVE_CMD_AUTH",)  # sent only with command authentication on
 
 
 def frame_bits(dlc: int, worst_case_stuffing: bool = True) -> int:
@@ -31,13 +32,15 @@ class BusLoad:
     rows: tuple[tuple[str, int, float, float], ...]  # name, dlc, cycle ms, worst-case share
 
 
-def bus_load(contract: Contract, period_ms: float = 5.0, include_lockstep: bool = False) -> BusLoad:
+def bus_load(contract: Contract, period_ms: float = 5.0, include_lockstep: bool = False, include_auth: bool = False) -> BusLoad:
     """Load of every cyclic message, each sent on its cycle time rounded to the
     control period (``MessageSpec.effective_cycle_ms``)."""
     nominal = worst = fps = 0.0
     rows = []
     for spec in contract.messages.values():
         if spec.name in LOCKSTEP_ONLY and not include_lockstep:
+            continue
+        if spec.name in AUTH_ONLY and not include_auth:
             continue
         cycle_s = spec.effective_cycle_ms(period_ms) / 1000.0
         rate = 1.0 / cycle_s

@@ -31,3 +31,17 @@ class WireConfig:
     max_fail: int = field(DEFAULT_MAX_FAIL, ge=1, le=100, doc="leaky fail count at which a message is invalid")
     max_delta_counter: int = field(DEFAULT_MAX_DELTA_COUNTER, ge=1, le=14, doc="largest alive-counter step accepted")
     e2e_backend: str | None = field(None, doc="'cantools' or 'autosar-e2e'; default: the fastest installed")
+
+
+@dataclass(frozen=True)
+class SecurityConfig:
+    """Authenticated valve commands (SecOC style, ``abs_common.secoc``); both nodes need the same key."""
+
+    authenticate_commands: bool = field(False, doc="send (controller) or require (plant) VALVE_CMD_AUTH after each VALVE_CMD")
+    key_file: str | None = field(None, doc="file with the shared key in hex (at least 32 hex digits)")
+    freshness_file: str | None = field(None, doc="controller: where the freshness value is reserved across restarts (none: starts at 0)")
+    window: int = field(1 << 15, ge=1, le=1 << 15, doc="plant: largest accepted freshness step")
+
+    def __post_init__(self) -> None:
+        if self.authenticate_commands and not self.key_file:
+            raise ValueError("authenticate_commands needs key_file")

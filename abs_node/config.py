@@ -9,7 +9,7 @@ from typing import Any, Literal
 from abs_common import config as cfgmod
 from abs_common.config import ConfigError, deep_merge, field
 from abs_common.dbc import data_dir
-from abs_common.netcfg import BusConfig, WireConfig
+from abs_common.netcfg import BusConfig, SecurityConfig, WireConfig
 
 LAWS = ("robust", "smc", "smc_minor_loop", "smc_boundary_layer", "rule_based", "none")
 
@@ -90,14 +90,16 @@ class RuleBasedConfig:
 
 @dataclass(frozen=True)
 class SupervisorConfig:
-    max_wheel_accel_mps2: float = field(1500.0, gt=0, doc="a wheel-speed step implying more than this at the rim is implausible (a wheel locking under full pedal reaches about 1000 m/s^2)")
+    max_wheel_accel_mps2: float = field(800.0, gt=0, doc="a wheel-speed step implying more than this at the rim is implausible (the emulator's wheels reach 420 m/s^2 when they lock on the wet drum under full pedal; a toothed-wheel sensor that stops seeing edges at 9 m/s falls by 1200 m/s^2 in its first period)")
     max_wheel_spread: float = field(0.15, gt=0, le=1, doc="relative spread between the wheels allowed when not braking")
     accel_range_g: float = field(2.0, gt=0, doc="|AccelX| above this is out of range")
     accel_stuck_cycles: int = field(10, ge=2, doc="this many bit-identical accelerometer readings in a row are a stuck sensor (its noise makes a repeat rare)")
-    wheel_stuck_cycles: int = field(3, ge=2, doc="this many identical wheel-speed readings in a row, at two or more edges per period while the vehicle decelerates, are a stuck sensor")
+    wheel_stuck_cycles: int = field(3, ge=2, doc="this many identical wheel-speed readings in a row, at two or more edges per period while the vehicle decelerates, are a stuck sensor (at a 5 ms period; a 15 ms period averages more edges, its quieter readings need about 8)")
+    wheel_stuck_steady_cycles: int = field(10, ge=2, doc="the same at a steady speed (|a| < 0.1 g), where only the sensor's tooth and timing noise makes readings differ")
     overrun_cycles: int = field(3, ge=1, doc="consecutive late cycles that are a loop overrun fault")
     recovery: Literal["latched", "auto"] = field("latched", doc="FAULT clears only on restart / pedal release at standstill (latched) or after recovery_s of good input (auto)")
     recovery_s: float = field(1.0, gt=0)
+    foreign_sender: Literal["fault", "count"] = field("fault", doc="a frame with one of this node's own IDs that it did not send: FOREIGN_SENDER fault, or only counted")
 
 
 @dataclass(frozen=True)
@@ -125,6 +127,7 @@ class AbsConfig:
     realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
     bus: BusConfig = field(default_factory=BusConfig)
     wire: WireConfig = field(default_factory=WireConfig)
+    security: SecurityConfig = field(default_factory=SecurityConfig)
     dbc: str | None = None
 
     def __post_init__(self) -> None:

@@ -102,7 +102,7 @@ def run(
             watchdog_at = now + period_ns
             events.check()
     # leave the valves de-energised: base braking
-    send_all(bus, [node.passive_command()], stats)
+    send_all(bus, node.passive_frames(), stats)
     return stats
 
 

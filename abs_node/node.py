@@ -8,6 +8,7 @@ runs in real time, in lock-step and in replay. Time is always passed in.
 
 from __future__ import annotations
 
+from collections import Counter, deque
 from dataclasses import dataclass, field
 
 import can
@@ -15,6 +16,7 @@ import can
 from abs_common import errframes
 from abs_common.dbc import Contract, load_contract
 from abs_common.e2e import Profile2
+from abs_common.secoc import CommandAuth
 from abs_common.wire import OK, Codec, Encoder, Parser
 
 from .config import AbsConfig
@@ -27,6 +29,8 @@ RX = ("WHEEL_SPEEDS", "VEHICLE_MOTION", "BRAKE_STATUS")
 TX_STATUS = "ABS_STATUS"
 TX_DIAG = ("ABS_DIAG", "ABS_TIMING")
 TX_CMD = "VALVE_CMD"
+TX_AUTH = "VALVE_CMD_AUTH"
+OWN_ECHO_DEPTH = 64  # frames sent recently, to tell our own echo (udp_multicast) from a foreign sender
 SUFFIX = ("_F", "_R")
 BUS_STATES = errframes.STATES
 TX_FAILURE_CYCLES = 3  # consecutive cycles whose command could not be sent
@@ -90,7 +94,9 @@ class AbsNode:
             max_delta_counter=w.max_delta_counter,
             e2e=self.e2e,
         )
-        self.encoder = Encoder(self.contract, [TX_STATUS, *TX_DIAG, TX_CMD], self.e2e)
+        self.encoder = Encoder(self.contract, [TX_STATUS, *TX_DIAG, TX_CMD, TX_AUTH], self.e2e)
+        self.tx_ids = {self.contract.message(n).frame_id for n in (TX_STATUS, *TX_DIAG, TX_CMD, TX_AUTH)}
+        self.signer = CommandAuth(cfg.security, self.contract).signer() if cfg.security.authenticate_commands else None
         self.trigger_id = self.contract.message(cfg.trigger).frame_id
         self.sim_spec = self.contract.message("SIM_TIME")
         self._sim_codec = Codec(self.sim_spec.cantools_message)
@@ -117,6 +123,9 @@ class AbsNode:
         self.status_frames = True  # False: only VALVE_CMD (a replay that needs no report)
         self.last_trigger_updates = 0
         self.sim_now_ns: int | None = None
+        self.foreign_frames = 0  # frames with our own IDs that we did not send
+        self._sent: deque[tuple[int, bytes]] = deque()
+        self._sent_count: Counter = Counter()
 
     # -- input -------------------------------------------------------------
     def feed(self, msg: can.Message, now_ns: int) -> bool:
@@ -128,6 +137,9 @@ class AbsNode:
         a slow machine cannot turn lock-step into timeouts."""
         if msg.is_error_frame:
             self._bus_error(msg)
+        elif msg.arbitration_id in self.tx_ids and not msg.is_extended_id:
+            self._own_id(msg)
+            return False
         if self.cfg.clock == "sim":
             if msg.arbitration_id == self.sim_time_id and len(msg.data) == self.sim_spec.dlc:
                 t_sim = int(self._sim_codec.decode(msg.data)["SimTimeUs"]) * 1000
@@ -159,6 +171,8 @@ class AbsNode:
         released = (ctl[0].active and ctl[0].u < -0.5, ctl[1].active and ctl[1].u < -0.5)
         if self.bus_state == 3:
             self.supervisor.trip(sup, "BUS_OFF", now_ns)
+        elif self.foreign_frames and cfg.supervisor.foreign_sender == "fault":
+            self.supervisor.trip(sup, "FOREIGN_SENDER", now_ns)
         elif self.tx_fail_streak >= TX_FAILURE_CYCLES:
             self.supervisor.trip(sup, "TX_FAILURE", now_ns)
         self.supervisor.check(sup, p, now_ns, fresh, view.v_est, braking, released, self.timing.last_late, dt)
@@ -263,6 +277,28 @@ class AbsNode:
             self.parser.resync()  # the frames that arrive next start a new counter sequence
         self.bus_errors[BUS_STATES[self.bus_state]] += 1
 
+    def _own_id(self, msg: can.Message) -> None:
+        """A frame with one of our IDs: our own echo (udp_multicast delivers a sender's
+        frames back to it) or someone else sending in our name (counted; a fault)."""
+        key = (msg.arbitration_id, bytes(msg.data))
+        if self._sent_count.get(key):
+            self._sent_count[key] -= 1
+            return
+        self.foreign_frames += 1
+
+    def _remember(self, frames: list[can.Message]) -> list[can.Message]:
+        for m in frames:
+            key = (m.arbitration_id, bytes(m.data))
+            self._sent.append(key)
+            self._sent_count[key] += 1
+            if len(self._sent) > OWN_ECHO_DEPTH:
+                old = self._sent.popleft()
+                if self._sent_count[old] > 0:
+                    self._sent_count[old] -= 1
+                if not self._sent_count[old]:
+                    del self._sent_count[old]
+        return frames
+
     def sent(self, ok: bool) -> None:
         """The loop reports whether the cycle's command went out (ENOBUFS, bus-off...)."""
         self.tx_fail_streak = 0 if ok else self.tx_fail_streak + 1
@@ -291,7 +327,7 @@ class AbsNode:
         enc = self.encoder
         if not self.status_frames:
             self.cycle += 1
-            return [self.command_frame(ws)]
+            return self._remember(self._with_auth(self.command_frame(ws)))
         fault = sup.fault if sup.state == "FAULT" else "NONE"
         out = [
             enc.encode(
@@ -320,7 +356,7 @@ class AbsNode:
                         "TargetSlip_R": cfg.rear.target_slip if not self.ctl[1].mode == SPIN else cfg.rear.spin_target_slip,
                         "EstConfidence": self.est.confidence,
                         "FaultWheel": sup.fault_wheel if sup.state == "FAULT" else 0,
-                        "RejectedFrames": min(8191, self.parser.rejected()),
+                        "RejectedFrames": min(8191, self.parser.rejected() + self.foreign_frames),
                     },
                 )
             )
@@ -335,9 +371,16 @@ class AbsNode:
                     },
                 )
             )
-        out.append(self.command_frame(ws))
+        out += self._with_auth(self.command_frame(ws))
         self.cycle += 1
-        return out
+        return self._remember(out)
+
+    def _with_auth(self, cmd: can.Message) -> list[can.Message]:
+        """The command, and with authentication on its VALVE_CMD_AUTH frame right after it."""
+        if self.signer is None:
+            return [cmd]
+        fv, tag = self.signer.sign(bytes(cmd.data))
+        return [cmd, self.encoder.encode(TX_AUTH, {"FreshnessLow": fv, "Mac": int.from_bytes(tag, "little")})]
 
     def command_frame(self, ws: dict[str, float] | None, passive: bool = False) -> can.Message:
         view = self.view
@@ -353,3 +396,7 @@ class AbsNode:
     def passive_command(self) -> can.Message:
         """The de-energise command (shutdown, fault): base braking."""
         return self.command_frame(self.parser.values("WHEEL_SPEEDS"), passive=True)
+
+    def passive_frames(self) -> list[can.Message]:
+        """The de-energise command with its authenticator when authentication is on."""
+        return self._remember(self._with_auth(self.passive_command()))

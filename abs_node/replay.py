@@ -209,6 +209,8 @@ def replay(
     clock = "sim" if sim_clock else "wall"
     if cfg.clock != clock:
         cfg = cfgmod.build(AbsConfig, {**cfgmod.to_dict(cfg), "clock": clock}, "replay")
+    if cfg.security.authenticate_commands:  # a replay recomputes commands; it signs nothing
+        cfg = cfgmod.build(AbsConfig, {**cfgmod.to_dict(cfg), "security": {}}, "replay")
     node = AbsNode(cfg, contract)
     node.status_frames = status_frames
     res = ReplayResult(clock=clock)

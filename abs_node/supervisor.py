@@ -85,6 +85,7 @@ class Supervisor:
         self.radii = (cfg.front.radius_m, cfg.rear.radius_m)
         self.edges_per_rev = cfg.controller.wheel_edges_per_rev
         self.stuck_cycles = s.wheel_stuck_cycles
+        self.stuck_steady_cycles = s.wheel_stuck_steady_cycles
         self.accel_stuck_cycles = s.accel_stuck_cycles
 
     def trip(self, st: SupervisorState, code: str, now_ns: int, wheel: int = 0) -> None:
@@ -160,12 +161,19 @@ class Supervisor:
                     step = abs(rim[i] - st.wheel_last[i]) / dt
                     if step > self.max_acc:
                         self.trip(st, "WHEEL_SPEED_IMPLAUSIBLE", now_ns, i + 1)
-                    # stuck: a repeated reading where several edges per period are expected,
-                    # while the vehicle is known to change speed (accelerometer)
+                    # stuck: a repeated reading where several edges per period are expected:
+                    # soon while the vehicle is known to change speed (accelerometer), later
+                    # at a steady speed, where only the sensor's noise changes the reading
+                    # at low speed (under two edges per period) a reading normally holds until
+                    # the next edge: it takes proportionally more repeats (two edge intervals
+                    # per counted repeat), and a wheel at rest (reading 0) never counts
                     edges = self.edges_per_rev * omega[i] * dt / 6.283185307179586
-                    if rim[i] == st.wheel_last[i] and edges >= 2.0 and abs(a_g) > 0.1:
+                    if rim[i] == st.wheel_last[i] and edges >= 0.2:
                         st.wheel_same[i] += 1
-                        if st.wheel_same[i] >= self.stuck_cycles:
+                        limit = self.stuck_cycles if abs(a_g) > 0.1 else self.stuck_steady_cycles
+                        if edges < 2.0:
+                            limit = int(limit * 2.0 / edges) + 1
+                        if st.wheel_same[i] >= limit:
                             self.trip(st, "WHEEL_SPEED_STUCK", now_ns, i + 1)
                     else:
                         st.wheel_same[i] = 0

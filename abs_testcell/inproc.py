@@ -79,7 +79,8 @@ def run_inproc(
             if plant.finished():
                 break
             plant.close_cycle()
-        rec.on_message_received(node.passive_command())  # what abs-node sends when it is stopped
+        for m in node.passive_frames():  # what abs-node sends when it is stopped
+            rec.on_message_received(m)
     finally:
         rec.stop()
     return InprocResult(log_path, plant.stats.cycles, plant, node)

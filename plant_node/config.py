@@ -10,7 +10,7 @@ from abs_common import config as cfgmod
 from abs_common.config import ConfigError, deep_merge, field
 from abs_common.dbc import data_dir
 from abs_common.errframes import check_condition
-from abs_common.netcfg import BusConfig, WireConfig
+from abs_common.netcfg import BusConfig, SecurityConfig, WireConfig
 
 from .tyre import PRESETS, Surface
 
@@ -141,6 +141,7 @@ class PlantConfig:
     substep_ms: float = field(0.1, gt=0, le=0.1, doc="fixed integration sub-step (0.1 ms or finer)")
     bus: BusConfig = field(default_factory=BusConfig)
     wire: WireConfig = field(default_factory=WireConfig)
+    security: SecurityConfig = field(default_factory=SecurityConfig)
     timing: TimingConfig = field(default_factory=TimingConfig)
     realtime: PlantRealtimeConfig = field(default_factory=PlantRealtimeConfig)
     dbc: str | None = field(None, doc="DBC path; default: the project's dbc/abs_testcell.dbc")

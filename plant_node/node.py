@@ -28,6 +28,7 @@ import can
 from abs_common.errframes import error_frame
 from abs_common.dbc import Contract, load_contract
 from abs_common.e2e import Profile2
+from abs_common.secoc import CommandAuth
 from abs_common.wire import OK, Encoder, Parser
 
 from . import core
@@ -67,9 +68,17 @@ class PlantNode:
         self.encoder = Encoder(self.contract, TX, self.e2e)
         w = plant.wire
         cyc = {"VALVE_CMD": self.contract.message("VALVE_CMD").effective_cycle_ms(scenario.period_ms)}
+        self.auth = None
+        rx = ["VALVE_CMD"]
+        if plant.security.authenticate_commands:
+            self.auth = CommandAuth(plant.security, self.contract).verifier()
+            rx.append("VALVE_CMD_AUTH")
+            cyc["VALVE_CMD_AUTH"] = cyc["VALVE_CMD"]
+            self.auth_id = self.contract.message("VALVE_CMD_AUTH").frame_id
+        self._pending: tuple[bytes, dict] | None = None  # a command waiting for its authenticator
         self.parser = Parser(
             self.contract,
-            ["VALVE_CMD"],
+            rx,
             timeout_cycles=w.timeout_cycles,
             cycle_ms=cyc,
             max_fail=w.max_fail,
@@ -132,7 +141,12 @@ class PlantNode:
         return out
 
     def command_received(self, msg: can.Message, now_ns: int) -> bool:
-        """Check a received frame; True if it is a valid valve command (now applied)."""
+        """Check a received frame; True if it is a valid valve command (now applied).
+
+        With authentication on, a valid VALVE_CMD waits for the VALVE_CMD_AUTH frame
+        that follows it and is applied only if that verifies (MAC and freshness)."""
+        if self.auth is not None and msg.arbitration_id == self.auth_id:
+            return self._authenticate(msg, now_ns)
         if msg.arbitration_id != self.cmd_id:
             self.parser.feed(msg, now_ns)
             return False
@@ -140,8 +154,32 @@ class PlantNode:
         if res != OK:
             self.stats.rejected_commands += 1
             return False
+        if self.auth is not None:
+            if self._pending is not None:
+                self._count("unauthenticated_commands")  # its authenticator never came
+            self._pending = (bytes(msg.data), dict(self.parser.values("VALVE_CMD")))
+            return False
         self.stats.commands += 1
         self.cell.set_command(ValveCommand.from_signals(self.parser.values("VALVE_CMD")))
+        return True
+
+    def _count(self, key: str) -> None:
+        self.stats.extra[key] = self.stats.extra.get(key, 0) + 1
+
+    def _authenticate(self, msg: can.Message, now_ns: int) -> bool:
+        res = self.parser.feed(msg, now_ns)
+        pending, self._pending = self._pending, None
+        if res != OK or pending is None:
+            self._count("rejected_authenticators")
+            return False
+        v = self.parser.values("VALVE_CMD_AUTH")
+        tag = int(v["Mac"]).to_bytes(4, "little")
+        if not self.auth.verify(pending[0], int(v["FreshnessLow"]), tag):
+            self.stats.rejected_commands += 1
+            self._count("authentication_failures")
+            return False
+        self.stats.commands += 1
+        self.cell.set_command(ValveCommand.from_signals(pending[1]))
         return True
 
     def close_cycle(self) -> None:

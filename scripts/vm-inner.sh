@@ -11,6 +11,9 @@ ip link add dev vcan0 type vcan
 ip link set up vcan0
 export ABS_EMULATED_GUEST=1 HOME=$RES/tmp TMPDIR=$RES/tmp PYTHONDONTWRITEBYTECODE=1 NUMBA_CACHE_DIR=$RES/numba MPLCONFIGDIR=$RES/tmp
 cd "$ROOT"
+# compile the emulator's numba kernels once into the shared cache (about a minute in this
+# emulated guest), so that the nodes the tests start load them instead of compiling
+"$ROOT/.venv/bin/python" -c "from plant_node import core; core.warm_up()" > "$RES/warmup.out" 2>&1
 FILES=$(grep -l "mark.vcan" tests/test_*.py)
 "$ROOT/.venv/bin/python" -m pytest $FILES -m vcan ${FILTER:+-k "$FILTER"} -p no:cacheprovider --basetemp="$RES/tmp/pytest" \
   --junitxml="$RES/junit.xml" -q > "$RES/pytest.out" 2>&1

@@ -230,7 +230,7 @@ def errsim_against_running_loop(tmp_path, bus_args, spec, contract, realtime=Tru
     cmd_id = contract.message("VALVE_CMD").frame_id
     dec = lambda m: contract.db.decode_message(m.arbitration_id, m.data)  # noqa: E731
     try:
-        _watch(bus, "ACTIVE", lambda m: m.arbitration_id == st_id and dec(m)["State"] == "ACTIVE", 60)
+        _watch(bus, "ACTIVE", lambda m: m.arbitration_id == st_id and dec(m)["State"] == "ACTIVE", 180)
         mon = run_py(["-m", "abs_node.cli", "monitor", "--once", *bus_args], timeout=30)
         assert mon.returncode == 0, mon.stderr
         # (in lock-step the stop may be over by now: READY at standstill)
@@ -293,8 +293,9 @@ def test_enobufs_and_link_down_on_vcan(tmp_path, vcan, contract):
     counts the failures, faults TX_FAILURE, never blocks, and recovers (recovery: auto)
     once sends go out again."""
     cfg = tmp_path / "abs.yaml"
-    # generous timeouts: the VM is emulated and the sensor feeder is a Python thread
-    cfg.write_text("deadline_ms: 4.5\nwire: {timeout_cycles: 20}\nsupervisor: {recovery: auto, recovery_s: 0.3}\n")
+    # generous timeouts and deadline: the VM is emulated (about ten times slower) and the
+    # sensor feeder is a Python thread; this test is about send failures, not timing
+    cfg.write_text("deadline_ms: 40\nwire: {timeout_cycles: 20}\nsupervisor: {recovery: auto, recovery_s: 0.3}\n")
     ready = tmp_path / "ready"
     node = subprocess.Popen(
         [sys.executable, "-m", "abs_node.cli", "run", "--config", str(cfg), "-i", "socketcan", "-c", vcan, "--ready-file", str(ready)],

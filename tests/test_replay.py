@@ -167,7 +167,7 @@ def drive_node(tmp_path, lockstep_run, busargs, monitor_args, node_args=()):
     ready = tmp_path / "ready"
     node = subprocess.Popen([sys.executable, "-m", "abs_node.cli", "run", *busargs, *node_args, "--ready-file", str(ready)],
                             cwd=ROOT, stderr=subprocess.PIPE, text=True)
-    mon = subprocess.Popen([sys.executable, str(ROOT / "tests" / "peers" / "count_peer.py"), *monitor_args, "--seconds", "60"],
+    mon = subprocess.Popen([sys.executable, str(ROOT / "tests" / "peers" / "count_peer.py"), *monitor_args, "--seconds", "300"],
                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         for _ in range(600):
