@@ -52,7 +52,17 @@ class SecOCError(ConfigError):
 
 
 def load_key(path: str | os.PathLike[str]) -> bytes:
-    p = Path(path)
+    """The key in a hex text file. A relative path that does not exist from the current
+    directory is looked up from the project's root (e.g. configs/keys/demo_cmd.key).
+    Environment variables are expanded: ``${CREDENTIALS_DIRECTORY}/cmd.key`` reads the
+    key systemd passes with ``LoadCredential=``."""
+    p = Path(os.path.expandvars(str(path)))
+    if not p.is_absolute() and not p.exists() and p.parts and p.parts[0] == "configs":
+        from .dbc import data_dir
+
+        cand = data_dir("configs").parent / p  # the checkout, or the installed share/abs-testcell
+        if cand.exists():
+            p = cand
     try:
         text = p.read_text(encoding="ascii").strip()
     except OSError as e:
@@ -77,7 +87,7 @@ class FreshnessStore:
     """The sender's FV, persisted in blocks so that a restart continues ahead of it."""
 
     def __init__(self, path: str | os.PathLike[str] | None, block: int = DEFAULT_BLOCK) -> None:
-        self.path = Path(path) if path else None
+        self.path = Path(os.path.expandvars(str(path))) if path else None
         self.block = block
         start = 0
         if self.path is not None:

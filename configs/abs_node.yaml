@@ -43,6 +43,11 @@ estimator:
 supervisor:
   recovery: latched
 
+security:                   # authenticated valve commands, SecOC style (README "Spoofed frames")
+  authenticate_commands: false
+  # key_file: /etc/abs-node/cmd.key        # the same key for the plant
+  # freshness_file: /var/lib/abs-node/freshness
+
 wire:
   timeout_cycles: 3
   max_fail: 5

@@ -38,3 +38,6 @@ substep_ms: 0.1
 timing:
   lockstep_wait_ms: 2000.0
   command_latency_ms: 0.0
+security:                  # accept only authenticated valve commands (the controller's key)
+  authenticate_commands: false
+  # key_file: /etc/abs-node/cmd.key

@@ -14,3 +14,10 @@ realtime:
 
 supervisor:
   recovery: latched         # FAULT holds until standstill, pedal released, inputs good for recovery_s
+
+# Authenticated valve commands (README "Spoofed frames and authenticated commands"): put the
+# key in /etc/abs-node/cmd.key (mode 600, root), uncomment LoadCredential= in the unit.
+security:
+  authenticate_commands: false
+  key_file: ${CREDENTIALS_DIRECTORY}/cmd.key      # systemd's copy of /etc/abs-node/cmd.key
+  freshness_file: /var/lib/abs-node/freshness     # StateDirectory of the unit

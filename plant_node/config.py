@@ -157,6 +157,15 @@ class PedalConfig:
     pressure_bar: float | None = field(None, gt=0, le=400, doc="full-pedal master pressure; default hydraulics.master_max_bar")
     release_at_s: float | None = field(None, ge=0)
     release_ramp_s: float = field(0.1, ge=0, le=10)
+    repeat_s: float | None = field(None, gt=0, doc="repeat the stop every this many seconds (soak runs): after the release the dynamometer brings the drum back to the initial speed over respin_s, and the pedal profile starts again")
+    respin_s: float = field(5.0, gt=0, le=60, doc="time the dynamometer takes to bring the drum back up to speed")
+
+    def __post_init__(self) -> None:
+        if self.repeat_s is not None:
+            if self.release_at_s is None:
+                raise ValueError("repeat_s needs release_at_s (each stop ends with a release)")
+            if self.repeat_s < self.release_at_s + self.release_ramp_s + self.respin_s + 1.0:
+                raise ValueError("repeat_s must leave room after the release for the re-spin (release_at_s + release_ramp_s + respin_s + 1 s)")
 
 
 @dataclass(frozen=True)

@@ -253,14 +253,55 @@ class TestCell:
         n = int(round(seconds / self.h))
         if n <= 0:
             return
+        respin = getattr(self, "_respin_n", 0.0)
         for i, w in enumerate(WHEELS):
-            self.Q[core.QW + i * core.QW_N + core.QW_DRIVE] = drive_torque(self.scenario, w, self.t)
+            base = core.QW + i * core.QW_N
+            extra = 0.0
+            if respin:  # the drive force shared by the wheels by their normal loads
+                share = self.Q[base + core.QW_N_LOAD] / (self.Q[core.QW + core.QW_N_LOAD] + self.Q[core.QW + core.QW_N + core.QW_N_LOAD])
+                extra = min(1500.0, respin * share * self.Q[base + core.QW_R])
+            self.Q[base + core.QW_DRIVE] = drive_torque(self.scenario, w, self.t) + extra
         core.advance(self.S, self.Q, self.C, self.pitch, n, self.h)
         if self.stopped_at is None and self.S[core.V] <= 0.0 and self.t > self.plant.drum.spin_up_s:
             self.stopped_at = self.t
 
+    def _repeat(self) -> None:
+        """Repeated stops (pedal.repeat_s): shift the pedal profile to the current stop;
+        after the release the wheels drive the drum back up to the initial speed (so the
+        accelerometer and the wheel speeds see a real re-acceleration), then the
+        dynamometer holds it there until the next stop."""
+        ped = self.scenario.pedal
+        rep = ped.repeat_s
+        t = self.cycle_time
+        j = math.floor(t / rep + 1e-9)
+        base = j * rep
+        tl = t - base
+        Q, S = self.Q, self.S
+        Q[core.Q_PED_T0] = base + ped.apply_at_s
+        Q[core.Q_PED_T1] = base + ped.release_at_s
+        v0 = self.scenario.initial_speed_mps
+        start = rep - 1.0 - ped.respin_s
+        self._respin_n = 0.0
+        if tl >= start:
+            v = float(S[core.V])
+            if Q[core.Q_HOLD_UNTIL] == math.inf or v >= v0 - 0.02:
+                if Q[core.Q_HOLD_UNTIL] != math.inf:
+                    S[core.V] = v0
+                Q[core.Q_HOLD_UNTIL] = math.inf  # up to speed: the dynamometer holds it
+            else:
+                v_set = v0 * min(1.0, (tl - start) / ped.respin_s)
+                a = v0 / ped.respin_s + (v_set - v) / 0.5
+                drag = self.plant.drum.drag_constant_n + self.plant.drum.drag_quadratic_n_per_mps2 * v * v
+                self._respin_n = max(0.0, Q[core.Q_M] * a + drag)
+        else:
+            Q[core.Q_HOLD_UNTIL] = base + self.plant.drum.spin_up_s
+        if j > 0 and tl < self.period / 2:
+            self.stopped_at = None  # a new stop begins
+
     def step(self) -> None:
         """Advance one whole control period and close the cycle."""
+        if self.scenario.pedal.repeat_s:
+            self._repeat()
         self.end_cycle()
         done = self.t - self.cycle_time
         self.advance(self.period - done)
@@ -352,6 +393,8 @@ class TestCell:
     def pedal_applied(self) -> bool:
         ped = self.scenario.pedal
         t = self.cycle_time
+        if ped.repeat_s:
+            t = t - math.floor(t / ped.repeat_s + 1e-9) * ped.repeat_s
         if t < ped.apply_at_s:
             return False
         return ped.release_at_s is None or t < ped.release_at_s

@@ -271,6 +271,12 @@ def test_errsim_into_a_realtime_closed_loop_over_udp_multicast(tmp_path, udp_por
     errsim_against_running_loop(tmp_path, args, BusSpec("udp_multicast", None, None, {"port": udp_port}), contract)
 
 
+def test_errsim_into_a_lockstep_closed_loop_over_udp_multicast(tmp_path, udp_port, contract):
+    """The vcan test's lock-step path, on the host."""
+    args = ["-i", "udp_multicast", "--bus-kwargs", f"port={udp_port}"]
+    errsim_against_running_loop(tmp_path, args, BusSpec("udp_multicast", None, None, {"port": udp_port}), contract, realtime=False)
+
+
 @pytest.mark.vcan
 def test_errsim_into_a_closed_loop_on_vcan(tmp_path, vcan, contract):
     args = ["-i", "socketcan", "-c", vcan]
