@@ -16,7 +16,6 @@ multicast that needs no root). The choice is returned as a sentence.
 from __future__ import annotations
 
 import logging
-import os
 import socket
 from dataclasses import dataclass, field
 from pathlib import Path

@@ -222,7 +222,6 @@ def replay(
     period_ns = int(round(cfg.dt * 1e9))
     watchdog_at: int | None = None
     last_ns: int | None = None
-    pending_recomputed: list[can.Message] = []
     # pairing: each command answers the step before it (lock-step: one per SIM_TIME; real time:
     # one per trigger); logged and recomputed commands are paired in that order
     logged_q: list[tuple[float, bytes]] = []

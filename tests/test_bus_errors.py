@@ -201,7 +201,10 @@ def _watch(bus, until, pred, deadline_s, contract=None):
     end = time.monotonic() + deadline_s
     last = None
     while time.monotonic() < end:
-        m = bus.recv(timeout=0.1)
+        try:
+            m = bus.recv(timeout=0.1)
+        except can.CanOperationError:  # ENETDOWN, reported once on this socket after a link flap
+            continue
         if m is not None and pred(m):
             return m, time.monotonic()
         if m is not None and m.arbitration_id == 0x200:
@@ -231,7 +234,8 @@ def errsim_against_running_loop(tmp_path, bus_args, spec, contract, realtime=Tru
     dec = lambda m: contract.db.decode_message(m.arbitration_id, m.data)  # noqa: E731
     try:
         _watch(bus, "ACTIVE", lambda m: m.arbitration_id == st_id and dec(m)["State"] == "ACTIVE", 180)
-        mon = run_py(["-m", "abs_node.cli", "monitor", "--once", *bus_args], timeout=30)
+        # (generous: starting Python and python-can takes over ten seconds in the emulated VM)
+        mon = run_py(["-m", "abs_node.cli", "monitor", "--once", "--duration", "60", *bus_args], timeout=120)
         assert mon.returncode == 0, mon.stderr
         # (in lock-step the stop may be over by now: READY at standstill)
         assert ("state ACTIVE" in mon.stdout or not realtime) and "fault NONE" in mon.stdout, mon.stdout
@@ -248,7 +252,7 @@ def errsim_against_running_loop(tmp_path, bus_args, spec, contract, realtime=Tru
         p = run_py(["-m", "abs_testcell.cli", "errsim", "Restarted", *bus_args])
         assert p.returncode == 0, p.stderr
         _watch(bus, "restart", lambda m: m.arbitration_id == dg_id and dec(m)["BusState"] == "ERROR_ACTIVE", 5)
-        mon = run_py(["-m", "abs_node.cli", "monitor", "--once", *bus_args], timeout=30)
+        mon = run_py(["-m", "abs_node.cli", "monitor", "--once", "--duration", "60", *bus_args], timeout=120)
         assert "state FAULT" in mon.stdout and "fault BUS_OFF" in mon.stdout, mon.stdout
         if not realtime:
             run.terminate()  # the runner closes the log and exits 130

@@ -105,7 +105,13 @@ def rig(tmp_path, udp_port):
 
 
 def _dec(contract, m):  # noqa: ANN001
-    return contract.db.decode_message(m.arbitration_id, m.data)
+    """Decoded with value-table names for State and FaultCode, numbers for the rest."""
+    raw = contract.db.decode_message(m.arbitration_id, m.data, decode_choices=False)
+    named = contract.db.decode_message(m.arbitration_id, m.data)
+    for k in ("State", "FaultCode"):
+        if k in named:
+            raw[k] = str(named[k])
+    return raw
 
 
 def test_controller_killed_mid_stop_and_restarted(rig, contract):

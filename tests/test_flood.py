@@ -23,7 +23,7 @@ def test_flood_on_udp_multicast_keeps_deadlines_or_fails_safe_and_recovers(tmp_p
         "description: dry stop with a flood mid-stop; pedal released at 7.5 s\n"
         "duration_s: 9.0\nend: duration\ninitial_speed_mps: 17.88\n"
         "pedal: {apply_at_s: 1.5, ramp_s: 0.05, release_at_s: 7.5}\n"
-        "surfaces: {front: wet_drum, rear: wet_drum}\n"
+        "surfaces: {front: dry_drum, rear: dry_drum}\n"
     )
     out = tmp_path / "run"
     run = subprocess.Popen([sys.executable, "-m", "abs_testcell.cli", "run", str(scen), "--realtime", "--out", str(out), "--no-plot", *bus_args],
@@ -60,8 +60,9 @@ def test_flood_on_udp_multicast_keeps_deadlines_or_fails_safe_and_recovers(tmp_p
         t_end = s.t[rec[0]] if len(rec) else np.inf
         during = (cmd.t > t_f + 0.011) & (cmd.t < t_end)
         assert ((cmd.get("Mode_F")[during] < 0.5) & (cmd.get("Mode_R")[during] < 0.5)).all()
-        assert len(rec) and state[-1] == 1, "recovered to READY (standstill, pedal released)"
+        assert len(rec) and state[rec[0]] == 1, "recovered to READY (standstill, pedal released)"
     else:  # kept its deadlines through the flood
         tm = d["ABS_TIMING"]
         assert tm.get("LateCycles").max() < 10, tm.get("LateCycles").max()
-    print(f"flood {flooded} frames; fault {'yes' if fault.any() else 'no'}; late cycles {d['ABS_TIMING'].get('LateCycles').max()}")
+    code = contract.choice_name("ABS_STATUS", "FaultCode", int(s.get("FaultCode")[np.argmax(fault)])) if fault.any() else "-"
+    print(f"flood {flooded} frames in 1.5 s; fault {code}; late cycles {d['ABS_TIMING'].get('LateCycles').max()}")

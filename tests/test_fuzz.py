@@ -8,7 +8,6 @@ import numpy as np
 from hypothesis import HealthCheck, given, settings
 from hypothesis import strategies as st
 
-from abs_common.dbc import load_contract
 from abs_common.wire import Parser
 from abs_testcell.fuzz import KINDS, FuzzPlan, FuzzResult, check_plan, plans, run_episode
 

@@ -52,7 +52,7 @@ def check_lockstep(res, summary):
     assert b["MasterCylPressure"] == pytest.approx(120, abs=1)
     assert b["CaliperPressure_F"] > 100
     assert res["truth"]["ValveFailsafe_F"] == 1
-    assert "150 commands, 50 cycles without one" in summary
+    assert "150 commands, 0 rejected, 50 cycles without one" in summary
 
 
 def test_plant_lockstep_against_scripted_peer_udp(tmp_path, udp_port):

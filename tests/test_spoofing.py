@@ -118,9 +118,6 @@ def test_spoofed_sensor_frames_are_rejected_and_counted():
     ws = C.message("WHEEL_SPEEDS")
     n_spoof = 0
 
-    def spoof_sensors(k, rng, genuine):  # noqa: ANN001
-        return []
-
     scen, spath, plant_raw, abs_raw = resolved_configs("fig5_dry_slip010", None, None, None)
     abs_raw["clock"] = "sim"
     plant = PlantNode(cfgmod.build(PlantConfig, plant_raw, "plant"), scen, lockstep=True)
