@@ -94,7 +94,7 @@ class SupervisorConfig:
     max_wheel_spread: float = field(0.15, gt=0, le=1, doc="relative spread between the wheels allowed when not braking")
     accel_range_g: float = field(2.0, gt=0, doc="|AccelX| above this is out of range")
     accel_stuck_cycles: int = field(10, ge=2, doc="this many bit-identical accelerometer readings in a row are a stuck sensor (its noise makes a repeat rare)")
-    wheel_stuck_cycles: int = field(3, ge=2, doc="this many identical wheel-speed readings in a row, at two or more edges per period while the vehicle decelerates, are a stuck sensor (at a 5 ms period; a 15 ms period averages more edges, its quieter readings need about 8)")
+    wheel_stuck_cycles: int = field(5, ge=2, doc="this many identical wheel-speed readings in a row, at two or more edges per period while the vehicle changes speed, are a stuck sensor (at a 5 ms period: the 10-minute soak saw 3 repeats once in 120 000 cycles, so 5 keeps false alarms to about one in 10^8 cycles; a 15 ms period averages more edges, its quieter readings need about 8)")
     wheel_stuck_steady_cycles: int = field(10, ge=2, doc="the same at a steady speed (|a| < 0.1 g), where only the sensor's tooth and timing noise makes readings differ")
     overrun_cycles: int = field(3, ge=1, doc="consecutive late cycles that are a loop overrun fault")
     recovery: Literal["latched", "auto"] = field("latched", doc="FAULT clears only on restart / pedal release at standstill (latched) or after recovery_s of good input (auto)")

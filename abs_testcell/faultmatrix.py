@@ -14,8 +14,9 @@ recorded log alone each cell gets:
 - the fault code, against the codes that name the fault;
 - whether every command in the log is within its DBC limits.
 
-A cell passes when the fault was detected within ``periods`` control periods (3; 11
-for a frozen accelerometer, which shows only by repeating its noisy reading), the
+A cell passes when the fault was detected within ``periods`` control periods (3; for
+the stuck-at faults, which show only by repeating a noisy reading: 6 for a frozen
+wheel sensor, 11 at a steady speed and for a frozen accelerometer), the
 valves went passive in the same time, the code names the fault, and no command left
 its limits. The process-level faults (controller killed and restarted, plant
 restarted) need real processes: ``tests/test_fault_matrix.py`` runs them on a bus.
@@ -65,7 +66,7 @@ LOW_SPEED = (
 FAULTS = (
     Fault("wheel speed dropout (front sensor sees no edges)", "wheel_dropout", {"wheel": "front"}, ("WHEEL_SPEED_IMPLAUSIBLE",),
           known_limits=(("near_end", LOW_SPEED),)),
-    Fault("wheel speed stuck (rear frozen)", "wheel_stuck", {"wheel": "rear"}, ("WHEEL_SPEED_STUCK",), steady_periods=11,
+    Fault("wheel speed stuck (rear frozen)", "wheel_stuck", {"wheel": "rear"}, ("WHEEL_SPEED_STUCK",), 6, steady_periods=11,
           known_limits=(("near_end", LOW_SPEED),)),
     Fault("wheel speed spike (+30 rad/s front)", "wheel_spike", {"wheel": "front", "value": 30.0}, ("WHEEL_SPEED_IMPLAUSIBLE",)),
     Fault("wheel sensor reports bad quality", "wheel_quality", {"wheel": "rear"}, ("WHEEL_SPEED_QUALITY",)),

@@ -112,7 +112,10 @@ def main() -> int:
     if args.sched_fifo:
         cmd.append("--sched-fifo")
     t0 = time.monotonic()
-    run = subprocess.Popen(cmd, cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    # the runner's output goes to files: a pipe nobody reads during the run would fill and stall it
+    run_out = open(out / "runner.out", "w")  # noqa: SIM115
+    run_err = open(out / "runner.err", "w")  # noqa: SIM115
+    run = subprocess.Popen(cmd, cwd=ROOT, stdout=run_out, stderr=run_err, text=True)
     samples: dict[str, list[tuple[float, int]]] = {"abs_node": [], "plant_node": []}
     while run.poll() is None:
         for name, pid in children(run.pid).items():
@@ -120,7 +123,10 @@ def main() -> int:
             if kb is not None:
                 samples[name].append((round(time.monotonic() - t0, 1), kb))
         time.sleep(5.0)
-    so, se = run.communicate()
+    run.wait()
+    run_out.close()
+    run_err.close()
+    se = (out / "runner.err").read_text()
     wall = time.monotonic() - t0
     contract = load_contract()
     log = out / "run" / "run.log"

@@ -31,7 +31,7 @@ CASES = [
     ("accel_quality", {}, "ACCEL_QUALITY", 3),
     ("wheel_spike", {"wheel": "front", "value": 30.0}, "WHEEL_SPEED_IMPLAUSIBLE", 3),
     ("wheel_dropout", {"wheel": "front"}, "WHEEL_SPEED_IMPLAUSIBLE", 3),
-    ("wheel_stuck", {"wheel": "rear"}, "WHEEL_SPEED_STUCK", 3),
+    ("wheel_stuck", {"wheel": "rear"}, "WHEEL_SPEED_STUCK", 6),  # 5 identical readings in a row
     ("accel_bias_jump", {"value": 3.0}, "ACCEL_OUT_OF_RANGE", 3),
     ("accel_stuck", {}, "ACCEL_STUCK", 11),  # a frozen reading shows only by repeating (10 in a row)
 ]
