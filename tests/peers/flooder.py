@@ -13,18 +13,15 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 import can  # noqa: E402
 
-from abs_common.bus import BusSpec, open_bus  # noqa: E402
+from abs_common.bus import add_bus_arguments, open_bus, spec_from_args  # noqa: E402
 
 
 def main() -> None:
     a = argparse.ArgumentParser()
-    a.add_argument("-i", "--interface", required=True)
-    a.add_argument("-c", "--channel")
-    a.add_argument("--bus-kwargs", nargs="*", default=[])
+    add_bus_arguments(a)
     a.add_argument("--seconds", type=float, default=1.0)
     args = a.parse_args()
-    kw = {k: int(v) if v.isdigit() else v for k, v in (x.split("=", 1) for x in args.bus_kwargs)}
-    bus, _ = open_bus(BusSpec(args.interface, args.channel, None, kw))
+    bus, _ = open_bus(spec_from_args(args))
     msgs = [can.Message(arbitration_id=1 + i % 15, data=os.urandom(8), is_extended_id=False) for i in range(256)]
     n = 0
     end = time.monotonic() + args.seconds

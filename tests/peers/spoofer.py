@@ -14,22 +14,18 @@ sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
 import can  # noqa: E402
 
-from abs_common.bus import BusSpec, open_bus  # noqa: E402
+from abs_common.bus import add_bus_arguments, open_bus, spec_from_args  # noqa: E402
 from abs_common.dbc import load_contract  # noqa: E402
 from abs_common.e2e import Profile2  # noqa: E402
 
 
 def main() -> None:
     a = argparse.ArgumentParser()
-    a.add_argument("-i", "--interface", required=True)
-    a.add_argument("-c", "--channel")
-    a.add_argument("--bus-kwargs", nargs="*", default=[])
+    add_bus_arguments(a)
     a.add_argument("--seconds", type=float, default=1.0)
     a.add_argument("--mode", choices=["bad_crc"], default="bad_crc")
     args = a.parse_args()
-    kw = dict(x.split("=", 1) for x in args.bus_kwargs)
-    kw = {k: int(v) if v.isdigit() else v for k, v in kw.items()}
-    bus, _ = open_bus(BusSpec(args.interface, args.channel, None, kw))
+    bus, _ = open_bus(spec_from_args(args))
     c = load_contract()
     cmd = c.message("VALVE_CMD")
     e2e = Profile2()
