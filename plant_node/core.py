@@ -35,7 +35,10 @@ try:  # pragma: no cover - exercised whichever way the machine is set up
     from numba import njit as _njit
 
     def jit(fn):  # type: ignore[no-untyped-def]
-        return _njit(cache=True, nogil=True)(fn)
+        try:
+            return _njit(cache=True, nogil=True)(fn)
+        except RuntimeError:  # no writable cache location (a read-only install): compile each run
+            return _njit(cache=False, nogil=True)(fn)
 
     JIT = True
 except ImportError:  # pragma: no cover

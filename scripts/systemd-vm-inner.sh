@@ -2,7 +2,9 @@
 # Runs as a oneshot unit inside the systemd check VM (see systemd-vm-check.sh).
 ROOT=$1
 RES=$2
-exec > "$RES/inner.log" 2>&1
+# (in systemd mode the guest's view of the host files is read-only: the output goes to
+# the console, which the host keeps in console.log)
+exec 2>&1
 export PATH=/usr/sbin:/usr/bin:/sbin:/bin
 step() { echo; echo "### $*"; }
 step "systemd $(systemctl --version | head -n 1), PID 1: $(cat /proc/1/comm)"
@@ -42,7 +44,7 @@ step "systemctl stop"
 systemctl stop abs-node@vcan0.service
 systemctl show abs-node@vcan0.service -p ActiveState -p Result -p ExecMainStatus
 step "journalctl -u abs-node@vcan0"
-journalctl -u abs-node@vcan0.service -u can-link@vcan0.service --no-pager -o short-monotonic | tee "$RES/journal.txt"
+journalctl -u abs-node@vcan0.service -u can-link@vcan0.service --no-pager -o short-monotonic
 echo "### done"
 sync
 systemctl poweroff
