@@ -40,6 +40,7 @@ class BusSpec:
     channel: str | None = None
     bitrate: int | None = None
     kwargs: Mapping[str, Any] = field(default_factory=dict)
+    receive_buffer: int | None = None  # SocketCAN SO_RCVBUF in bytes, as candump -r
 
     def merged(self, other: "BusSpec") -> "BusSpec":
         """``self`` with unset fields taken from ``other`` (``self`` wins)."""
@@ -50,6 +51,7 @@ class BusSpec:
             channel=self.channel if self.channel is not None else other.channel,
             bitrate=self.bitrate if self.bitrate is not None else other.bitrate,
             kwargs=kw,
+            receive_buffer=self.receive_buffer if self.receive_buffer is not None else other.receive_buffer,
         )
 
 
@@ -154,7 +156,10 @@ def resolve(spec: BusSpec, default_bitrate: int = 500_000) -> tuple[str, str | N
 def open_bus(spec: BusSpec | None = None, *, default_bitrate: int = 500_000, **extra: Any) -> tuple[can.BusABC, str]:
     """Open the bus of ``spec``; returns ``(bus, description)``. Raises ``UserError``
     (exit code 1) with one line when the bus cannot be opened."""
-    interface, channel, kwargs, why = resolve(spec or BusSpec(), default_bitrate)
+    full_spec = spec or BusSpec()
+    if full_spec.receive_buffer is not None and not 1024 <= full_spec.receive_buffer <= 1 << 30:
+        raise UserError(f"receive buffer {full_spec.receive_buffer} bytes: expected 1024 to {1 << 30}")
+    interface, channel, kwargs, why = resolve(full_spec, default_bitrate)
     kwargs.update(extra)
     if interface not in can.VALID_INTERFACES:
         raise UserError(
@@ -166,8 +171,35 @@ def open_bus(spec: BusSpec | None = None, *, default_bitrate: int = 500_000, **e
     except Exception as exc:  # python-can raises many kinds; all are one-line user errors
         msg = str(exc).strip().splitlines()[0] if str(exc).strip() else type(exc).__name__
         raise UserError(f"cannot open {interface} bus {channel!r}: {msg}", 1) from None
+    if full_spec.receive_buffer:
+        why += set_receive_buffer(bus, interface, full_spec.receive_buffer)
     log.info("bus: %s", why)
     return bus, why
+
+
+def set_receive_buffer(bus: can.BusABC, interface: str, size: int) -> str:
+    """Ask the kernel for a ``size``-byte receive queue on a SocketCAN bus, as candump's
+    ``-r`` does: ``SO_RCVBUFFORCE`` (needs CAP_NET_ADMIN), else ``SO_RCVBUF`` (capped
+    at net.core.rmem_max). Frames that arrive while the process is not scheduled wait
+    there instead of being dropped. Returns the text added to the bus description."""
+    sock = getattr(bus, "socket", None)
+    if interface != "socketcan" or not isinstance(sock, socket.socket):
+        log.warning("receive buffer: only SocketCAN buses take one; ignored on %s", interface)
+        return ""
+    try:
+        sock.setsockopt(socket.SOL_SOCKET, getattr(socket, "SO_RCVBUFFORCE", 33), size)
+    except OSError:
+        try:
+            sock.setsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF, size)
+        except OSError as exc:
+            log.warning("receive buffer: %s", exc)
+    got = sock.getsockopt(socket.SOL_SOCKET, socket.SO_RCVBUF) // 2  # the kernel reports double
+    if got < size:
+        log.warning(
+            "receive buffer: asked for %d bytes, the kernel gave %d (raise net.core.rmem_max or grant CAP_NET_ADMIN)",
+            size, got,
+        )
+    return f", receive buffer {got} bytes"
 
 
 def add_bus_arguments(parser: Any) -> None:
@@ -188,6 +220,13 @@ def add_bus_arguments(parser: Any) -> None:
         default=[],
         help="further can.Bus keyword arguments, e.g. port=43114 for udp_multicast",
     )
+    g.add_argument(
+        "--rcvbuf",
+        type=int,
+        metavar="BYTES",
+        help="SocketCAN socket receive buffer (as candump -r): frames that arrive while the "
+        "process is not scheduled wait instead of being dropped",
+    )
 
 
 def spec_from_args(args: Any) -> BusSpec:
@@ -196,4 +235,5 @@ def spec_from_args(args: Any) -> BusSpec:
         channel=getattr(args, "channel", None),
         bitrate=getattr(args, "bitrate", None),
         kwargs=parse_bus_kwargs(getattr(args, "bus_kwargs", None)),
+        receive_buffer=getattr(args, "rcvbuf", None),
     )

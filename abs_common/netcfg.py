@@ -1,9 +1,10 @@
-"""Config sections both nodes share: the bus and the wire-contract checks."""
+"""Config sections both nodes share: the bus, the wire-contract checks, authentication
+and the real-time options."""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
-from typing import Any
+from typing import Any, Literal
 
 from .bus import BusSpec
 from .config import field
@@ -18,9 +19,10 @@ class BusConfig:
     channel: str | None = field(None, doc="channel, e.g. can0, vcan0 or a multicast group")
     bitrate: int | None = field(None, gt=0, doc="bit/s")
     kwargs: dict[str, Any] = field(default_factory=dict, doc="further can.Bus keyword arguments")
+    receive_buffer_bytes: int | None = field(None, ge=1024, le=1 << 30, doc="SocketCAN socket receive buffer (as candump -r)")
 
     def spec(self) -> BusSpec:
-        return BusSpec(self.interface, self.channel, self.bitrate, dict(self.kwargs))
+        return BusSpec(self.interface, self.channel, self.bitrate, dict(self.kwargs), self.receive_buffer_bytes)
 
 
 @dataclass(frozen=True)
@@ -45,3 +47,14 @@ class SecurityConfig:
     def __post_init__(self) -> None:
         if self.authenticate_commands and not self.key_file:
             raise ValueError("authenticate_commands needs key_file")
+
+
+@dataclass(frozen=True)
+class RealtimeConfig:
+    """Real-time options of a node's loop (``abs_common.realtime.apply``)."""
+
+    sched_fifo: bool = field(False, doc="SCHED_FIFO for the loop")
+    priority: int = field(50, ge=1, le=99, doc="SCHED_FIFO priority")
+    cpu: int | None = field(None, ge=0, doc="pin the loop to this CPU")
+    gc: Literal["normal", "freeze", "disable"] = field("freeze", doc="freeze: gc.freeze() after start-up; disable; normal")
+    lock_memory: bool = field(False, doc="mlockall(MCL_CURRENT|MCL_FUTURE)")

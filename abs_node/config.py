@@ -9,7 +9,7 @@ from typing import Any, Literal
 from abs_common import config as cfgmod
 from abs_common.config import ConfigError, deep_merge, field
 from abs_common.dbc import data_dir
-from abs_common.netcfg import BusConfig, SecurityConfig, WireConfig
+from abs_common.netcfg import BusConfig, RealtimeConfig, SecurityConfig, WireConfig
 
 LAWS = ("robust", "smc", "smc_minor_loop", "smc_boundary_layer", "rule_based", "none")
 
@@ -100,15 +100,6 @@ class SupervisorConfig:
     recovery: Literal["latched", "auto"] = field("latched", doc="FAULT clears only on restart / pedal release at standstill (latched) or after recovery_s of good input (auto)")
     recovery_s: float = field(1.0, gt=0)
     foreign_sender: Literal["fault", "count"] = field("fault", doc="a frame with one of this node's own IDs that it did not send: FOREIGN_SENDER fault, or only counted")
-
-
-@dataclass(frozen=True)
-class RealtimeConfig:
-    sched_fifo: bool = False
-    priority: int = field(50, ge=1, le=99)
-    cpu: int | None = field(None, ge=0)
-    gc: Literal["normal", "freeze", "disable"] = "freeze"
-    lock_memory: bool = False
 
 
 @dataclass(frozen=True)

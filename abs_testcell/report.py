@@ -101,7 +101,6 @@ def compute(data: LogData, contract: Contract | None = None) -> dict[str, Any]:
     lockstep = data.has("SIM_TIME")
     out["timing"] = "lock-step (simulation timestamps)" if lockstep else "real time (receive timestamps)"
     tr = data["PLANT_TRUTH"]
-    tw = tr  # per-wheel truth rides in the same frame
     t = tr.t
     v = tr.get("VehSpeedTrue")
     x = distance(tr)

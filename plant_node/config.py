@@ -10,7 +10,7 @@ from abs_common import config as cfgmod
 from abs_common.config import ConfigError, deep_merge, field
 from abs_common.dbc import data_dir
 from abs_common.errframes import check_condition
-from abs_common.netcfg import BusConfig, SecurityConfig, WireConfig
+from abs_common.netcfg import BusConfig, RealtimeConfig, SecurityConfig, WireConfig
 
 from .tyre import PRESETS, Surface
 
@@ -119,14 +119,11 @@ class TimingConfig:
 
 
 @dataclass(frozen=True)
-class PlantRealtimeConfig:
-    """Real-time options of the paced loop (``plant-node run --realtime``)."""
+class PlantRealtimeConfig(RealtimeConfig):
+    """Real-time options of the paced loop (``plant-node run --realtime``); below the
+    controller's default priority."""
 
-    sched_fifo: bool = False
-    priority: int = field(40, ge=1, le=99)
-    cpu: int | None = field(None, ge=0)
-    gc: Literal["normal", "freeze", "disable"] = "freeze"
-    lock_memory: bool = False
+    priority: int = field(40, ge=1, le=99, doc="SCHED_FIFO priority")
 
 
 @dataclass(frozen=True)

@@ -237,8 +237,6 @@ def advance(S: np.ndarray, Q: np.ndarray, C: np.ndarray, pitch: np.ndarray, n: i
             ddrag = 2.0 * Q[Q_DRAG2] * v
         f_v = -drag / m
         a_vv = -ddrag / m
-        num_extra = 0.0
-        den_extra = 0.0
         for i in range(2):
             base = QW + i * QW_N
             w = S[W + i]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import os
+
 import can
 import pytest
 
@@ -45,3 +47,38 @@ def test_bad_interface_and_bad_kwargs_are_user_errors():
     with pytest.raises(UserError, match="expected KEY=VALUE"):
         parse_bus_kwargs(["port"])
     assert parse_bus_kwargs(["port=43114", "fd=false", "x=1.5", "name=ab"]) == {"port": 43114, "fd": False, "x": 1.5, "name": "ab"}
+
+
+def test_receive_buffer_flag_config_and_bounds(caplog):
+    import argparse
+    import socket
+    import types
+
+    from abs_common.bus import add_bus_arguments, set_receive_buffer, spec_from_args
+    from abs_common.config import build
+    from abs_common.errors import UserError as UE
+    from abs_common.netcfg import BusConfig
+
+    ap = argparse.ArgumentParser()
+    add_bus_arguments(ap)
+    cli = spec_from_args(ap.parse_args(["-i", "socketcan", "--rcvbuf", "65536"]))
+    yaml_side = build(BusConfig, {"channel": "can1", "receive_buffer_bytes": 4096}).spec()
+    merged = cli.merged(yaml_side)
+    assert (merged.interface, merged.channel, merged.receive_buffer) == ("socketcan", "can1", 65536)  # the CLI wins
+    assert BusSpec().merged(yaml_side).receive_buffer == 4096
+    with pytest.raises(UE, match="receive_buffer_bytes"):
+        build(BusConfig, {"receive_buffer_bytes": 10})
+    with pytest.raises(UE, match="receive buffer 10 bytes"):
+        open_bus(BusSpec("virtual", "rb", receive_buffer=10))
+    # not a SocketCAN bus: one warning, the bus still opens
+    bus, why = open_bus(BusSpec("virtual", "rb", receive_buffer=65536))
+    bus.shutdown()
+    assert "receive buffer" not in why and "only SocketCAN buses take one" in caplog.text
+    # the socket option itself, on a real (UDP) socket standing in for the CAN_RAW one,
+    # which this kernel lacks; the vcan test checks it on SocketCAN
+    with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:
+        got = set_receive_buffer(types.SimpleNamespace(socket=s), "socketcan", 1 << 20)
+    if os.geteuid() == 0:  # SO_RCVBUFFORCE; otherwise net.core.rmem_max caps it, with a warning
+        assert got == f", receive buffer {1 << 20} bytes"
+    else:
+        assert got.startswith(", receive buffer ") and "the kernel gave" in caplog.text

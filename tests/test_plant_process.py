@@ -22,7 +22,7 @@ def run_plant(tmp_path, interface, channel, port=None, realtime=False, hold=150)
     busargs = ["-i", interface, "-c", channel] + (["--bus-kwargs", f"port={port}"] if port else [])
     peer = subprocess.Popen(
         [sys.executable, str(PEERS / "plant_peer.py"), "-i", interface, "-c", channel, "--ready", str(ready), "--hold", str(hold)]
-        + (["--port", str(port)] if port else []) + (["--realtime"] if realtime else []),
+        + (["--bus-kwargs", f"port={port}"] if port else []) + (["--realtime"] if realtime else []),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
     )
     for _ in range(600):

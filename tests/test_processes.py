@@ -14,7 +14,7 @@ from .conftest import PEERS, ROOT
 
 def exchange(tmp_path, interface, channel, port=None, count=120, corrupt=30):
     ready = tmp_path / "ready"
-    extra = ["--port", str(port)] if port else []
+    extra = ["--bus-kwargs", f"port={port}"] if port else []
     rx = subprocess.Popen(
         [sys.executable, str(PEERS / "wire_peer.py"), "recv", "-i", interface, "-c", channel, "--count", str(count), "--ready", str(ready), *extra],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import gzip
 import json
 import os
+import re
 import subprocess
 import sys
 import time
@@ -167,7 +168,7 @@ def drive_node(tmp_path, lockstep_run, busargs, monitor_args, node_args=()):
     ready = tmp_path / "ready"
     node = subprocess.Popen([sys.executable, "-m", "abs_node.cli", "run", *busargs, *node_args, "--ready-file", str(ready)],
                             cwd=ROOT, stderr=subprocess.PIPE, text=True)
-    mon = subprocess.Popen([sys.executable, str(ROOT / "tests" / "peers" / "count_peer.py"), *monitor_args, "--seconds", "300"],
+    mon = subprocess.Popen([sys.executable, str(ROOT / "tests" / "peers" / "count_peer.py"), *monitor_args, "--seconds", "300", "--stop-on-fault"],
                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
         for _ in range(600):
@@ -184,29 +185,43 @@ def drive_node(tmp_path, lockstep_run, busargs, monitor_args, node_args=()):
         p = replay_cli(plant_only, "--to-bus", *busargs, timeout=120)
         assert p.returncode == 0, p.stderr
         assert "frames sent" in p.stderr
+        # the node may still be working through frames queued while it was not scheduled:
+        # once it has, its inputs time out and it reports the fault that ends the monitor
+        out, err = mon.communicate(timeout=240)
     finally:
         node.terminate()
-        node.communicate(timeout=30)
-    out, err = mon.communicate(timeout=120)
-    return json.loads(out.strip().splitlines()[-1])
+        _, node_err = node.communicate(timeout=30)
+        mon.kill()
+    res = json.loads(out.strip().splitlines()[-1])
+    res["diag"] = f"player: {p.stderr.strip()[-300:]} | node: {node_err.strip()[-600:]}"
+    (tmp_path / "driven.json").write_text(json.dumps(res))  # kept with the test's files
+    return res
 
 
 def check_driven(res):
-    assert res["VALVE_CMD"] > 800  # one command per trigger frame played
-    assert res["active_max"] == 1  # the played stop made the node control
-    # no fault while the log played: the only one is the timeout once the frames end
-    assert res["status_before_fault"] is None or res["status_before_fault"] > 900
+    why = res.pop("diag")
+    m = re.search(r"(\d+) cycles on trigger frames", why)
+    assert m, why
+    # one command per trigger frame played (954 WHEEL_SPEEDS), none lost on the way
+    assert int(m[1]) == 954, (res, why)
+    assert res["active_max"] == 1, (res, why)  # the played stop made the node control
+    # no fault while the log played: the first is an input timeout once the frames end
+    assert res["first_fault"] in ("WHEEL_SPEED_TIMEOUT", "MOTION_TIMEOUT", "BRAKE_STATUS_TIMEOUT"), (res, why)
+    assert res["status_before_fault"] > 954, (res, why)
 
 
 def test_to_bus_drives_a_running_node_udp(tmp_path, lockstep_run, udp_port):
     args = ["-i", "udp_multicast", "--bus-kwargs", f"port={udp_port}"]
-    check_driven(drive_node(tmp_path, lockstep_run, args, ["-i", "udp_multicast", "-c", "239.74.163.2", "--port", str(udp_port)]))
+    check_driven(drive_node(tmp_path, lockstep_run, args, ["-i", "udp_multicast", "-c", "239.74.163.2", "--bus-kwargs", f"port={udp_port}"]))
 
 
 @pytest.mark.vcan
 def test_to_bus_drives_a_running_node_vcan(tmp_path, lockstep_run, vcan):
     args = ["-i", "socketcan", "-c", vcan]
-    node_args = []
+    # an 8 MiB receive queue (candump -r) holds the whole capture: a process that is not
+    # scheduled for a while answers late instead of losing frames (and then tripping E2E_COUNTER)
+    rcv = ["--rcvbuf", str(8 << 20)]
+    node_args = rcv
     if os.environ.get("ABS_EMULATED_GUEST"):
         # The software-emulated VM runs about ten times slower than the host, so three
         # Python processes cannot hold 5 ms real time there: the 15 ms input timeout would
@@ -214,5 +229,7 @@ def test_to_bus_drives_a_running_node_vcan(tmp_path, lockstep_run, vcan):
         # real-time input timing is checked on the host (the udp test above).
         cfg = tmp_path / "slow_guest.yaml"
         cfg.write_text("wire:\n  timeout_cycles: 100\n  max_fail: 50\ndeadline_ms: 50\n")
-        node_args = ["--config", str(cfg)]
-    check_driven(drive_node(tmp_path, lockstep_run, args, ["-i", "socketcan", "-c", vcan], node_args))
+        node_args = [*rcv, "--config", str(cfg)]
+    res = drive_node(tmp_path, lockstep_run, args, ["-i", "socketcan", "-c", vcan, *rcv], node_args)
+    assert f"receive buffer {8 << 20} bytes" in (tmp_path / "ready").read_text()
+    check_driven(res)

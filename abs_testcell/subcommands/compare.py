@@ -25,18 +25,16 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
 
 
 def _do(args: argparse.Namespace) -> int:
-    runner = None
-    if args.bus:
-        spec = spec_from_args(args)
+    spec = spec_from_args(args)
 
-        def runner(sc: str, out: Path, law: str) -> Path:
-            res = run_scenario(sc, out, bus=spec, law=law)
-            if not res.ok:
-                raise UserError(f"{sc} with {law}: plant-node exited {res.plant_rc}, abs-node {res.abs_rc}", 1)
-            return res.log_path
+    def on_bus(sc: str, out: Path, law: str) -> Path:
+        res = run_scenario(sc, out, bus=spec, law=law)
+        if not res.ok:
+            raise UserError(f"{sc} with {law}: plant-node exited {res.plant_rc}, abs-node {res.abs_rc}", 1)
+        return res.log_path
 
     doc = run_compare(
-        args.out, tuple(args.scenarios), tuple(args.laws), runner, progress=lambda s: print(s, file=sys.stderr)
+        args.out, tuple(args.scenarios), tuple(args.laws), on_bus if args.bus else None, progress=lambda s: print(s, file=sys.stderr)
     )
     print((Path(args.out) / "compare.md").read_text(encoding="utf-8"))
     _ = doc

@@ -1,4 +1,5 @@
-"""Counts the controller's frames on a bus until it has been quiet for 3 s; prints JSON."""
+"""Counts the controller's frames on a bus until it has been quiet for 3 s (or, with
+--stop-on-fault, until its ABS_STATUS first reports a fault); prints JSON."""
 
 from __future__ import annotations
 
@@ -10,22 +11,21 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from abs_common.bus import BusSpec, open_bus  # noqa: E402
+from abs_common.bus import add_bus_arguments, open_bus, spec_from_args  # noqa: E402
 from abs_common.dbc import load_contract  # noqa: E402
 
 
 def main() -> None:
     a = argparse.ArgumentParser()
-    a.add_argument("-i", "--interface", required=True)
-    a.add_argument("-c", "--channel", required=True)
-    a.add_argument("--port", type=int)
+    add_bus_arguments(a)
     a.add_argument("--seconds", type=float, default=60)
+    a.add_argument("--stop-on-fault", action="store_true")
     args = a.parse_args()
-    bus, _ = open_bus(BusSpec(args.interface, args.channel, None, {"port": args.port} if args.port else {}))
+    bus, _ = open_bus(spec_from_args(args))
     c = load_contract()
     st = c.message("ABS_STATUS")
     cmd = c.message("VALVE_CMD").frame_id
-    counts = {"VALVE_CMD": 0, "ABS_STATUS": 0, "active_max": 0, "fault_max": 0, "status_before_fault": None}
+    counts = {"VALVE_CMD": 0, "ABS_STATUS": 0, "active_max": 0, "fault_max": 0, "status_before_fault": None, "first_fault": None}
     end = time.monotonic() + args.seconds
     last = None
     try:
@@ -45,6 +45,9 @@ def main() -> None:
                 counts["fault_max"] = max(counts["fault_max"], int(d["FaultCode"]))
                 if d["FaultCode"] and counts["status_before_fault"] is None:
                     counts["status_before_fault"] = counts["ABS_STATUS"] - 1
+                    counts["first_fault"] = st.cantools_message.decode(m.data)["FaultCode"].name
+                    if args.stop_on_fault:
+                        break
     finally:
         bus.shutdown()
     print(json.dumps(counts))

@@ -15,22 +15,20 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from abs_common.bus import BusSpec, open_bus  # noqa: E402
+from abs_common.bus import add_bus_arguments, open_bus, spec_from_args  # noqa: E402
 from abs_common.dbc import load_contract  # noqa: E402
 from abs_common.wire import OK, Encoder, Parser  # noqa: E402
 
 
 def main() -> None:
     a = argparse.ArgumentParser()
-    a.add_argument("-i", "--interface", required=True)
-    a.add_argument("-c", "--channel", required=True)
-    a.add_argument("--port", type=int)
+    add_bus_arguments(a)
     a.add_argument("--hold", type=int, default=100)
     a.add_argument("--realtime", action="store_true")
     a.add_argument("--ready", required=True)
     a.add_argument("--seconds", type=float, default=600)
     args = a.parse_args()
-    bus, _ = open_bus(BusSpec(args.interface, args.channel, None, {"port": args.port} if args.port else {}))
+    bus, _ = open_bus(spec_from_args(args))
     c = load_contract()
     rx = ["WHEEL_SPEEDS", "VEHICLE_MOTION", "BRAKE_STATUS", "PLANT_TRUTH", "PLANT_STATE", "PLANT_INFO", "SIM_TIME"]
     par = Parser(c, rx, timeout_cycles=1000)

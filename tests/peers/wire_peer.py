@@ -1,7 +1,7 @@
 """A scripted peer for the process tests: sends or receives protected frames.
 
-  python tests/peers/wire_peer.py send -i IF -c CH [--port P] --count N [--period-ms 5] [--corrupt K]
-  python tests/peers/wire_peer.py recv -i IF -c CH [--port P] --count N --ready FILE
+  python tests/peers/wire_peer.py send -i IF -c CH [--bus-kwargs port=P] --count N [--period-ms 5] [--corrupt K]
+  python tests/peers/wire_peer.py recv -i IF -c CH [--bus-kwargs port=P] --count N --ready FILE
 The receiver prints one JSON line with what it saw.
 """
 
@@ -15,7 +15,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from abs_common.bus import BusSpec, open_bus  # noqa: E402
+from abs_common.bus import add_bus_arguments, open_bus, spec_from_args  # noqa: E402
 from abs_common.dbc import load_contract  # noqa: E402
 from abs_common.wire import OK, Encoder, Parser  # noqa: E402
 
@@ -23,16 +23,13 @@ from abs_common.wire import OK, Encoder, Parser  # noqa: E402
 def main() -> None:
     p = argparse.ArgumentParser()
     p.add_argument("mode", choices=("send", "recv"))
-    p.add_argument("-i", "--interface", required=True)
-    p.add_argument("-c", "--channel", required=True)
-    p.add_argument("--port", type=int)
+    add_bus_arguments(p)
     p.add_argument("--count", type=int, default=100)
     p.add_argument("--period-ms", type=float, default=2.0)
     p.add_argument("--corrupt", type=int, default=-1, help="corrupt the CRC of frame K")
     p.add_argument("--ready")
     a = p.parse_args()
-    kw = {"port": a.port} if a.port else {}
-    bus, why = open_bus(BusSpec(a.interface, a.channel, None, kw))
+    bus, why = open_bus(spec_from_args(a))
     c = load_contract()
     try:
         if a.mode == "send":
