@@ -30,6 +30,7 @@ log = logging.getLogger(__name__)
 DEFAULT_SOCKETCAN_CHANNEL = "vcan0"
 DEFAULT_UDP_GROUP = "239.74.163.2"  # python-can's UdpMulticastBus.DEFAULT_GROUP_IPv4
 DEFAULT_UDP_PORT = 43113
+RCVBUF_MIN, RCVBUF_MAX = 1024, 1 << 30  # bytes, the receive buffer a spec may ask for
 
 
 @dataclass(frozen=True)
@@ -157,8 +158,8 @@ def open_bus(spec: BusSpec | None = None, *, default_bitrate: int = 500_000, **e
     """Open the bus of ``spec``; returns ``(bus, description)``. Raises ``UserError``
     (exit code 1) with one line when the bus cannot be opened."""
     full_spec = spec or BusSpec()
-    if full_spec.receive_buffer is not None and not 1024 <= full_spec.receive_buffer <= 1 << 30:
-        raise UserError(f"receive buffer {full_spec.receive_buffer} bytes: expected 1024 to {1 << 30}")
+    if full_spec.receive_buffer is not None and not RCVBUF_MIN <= full_spec.receive_buffer <= RCVBUF_MAX:
+        raise UserError(f"receive buffer {full_spec.receive_buffer} bytes: expected {RCVBUF_MIN} to {RCVBUF_MAX}")
     interface, channel, kwargs, why = resolve(full_spec, default_bitrate)
     kwargs.update(extra)
     if interface not in can.VALID_INTERFACES:

@@ -6,7 +6,7 @@ from __future__ import annotations
 from dataclasses import dataclass
 from typing import Any, Literal
 
-from .bus import BusSpec
+from .bus import RCVBUF_MAX, RCVBUF_MIN, BusSpec
 from .config import field
 from .wire import DEFAULT_MAX_DELTA_COUNTER, DEFAULT_MAX_FAIL, DEFAULT_TIMEOUT_CYCLES
 
@@ -19,7 +19,7 @@ class BusConfig:
     channel: str | None = field(None, doc="channel, e.g. can0, vcan0 or a multicast group")
     bitrate: int | None = field(None, gt=0, doc="bit/s")
     kwargs: dict[str, Any] = field(default_factory=dict, doc="further can.Bus keyword arguments")
-    receive_buffer_bytes: int | None = field(None, ge=1024, le=1 << 30, doc="SocketCAN socket receive buffer (as candump -r)")
+    receive_buffer_bytes: int | None = field(None, ge=RCVBUF_MIN, le=RCVBUF_MAX, doc="SocketCAN socket receive buffer (as candump -r)")
 
     def spec(self) -> BusSpec:
         return BusSpec(self.interface, self.channel, self.bitrate, dict(self.kwargs), self.receive_buffer_bytes)
