@@ -212,7 +212,14 @@ def check_driven(res):
 
 def test_to_bus_drives_a_running_node_udp(tmp_path, lockstep_run, udp_port):
     args = ["-i", "udp_multicast", "--bus-kwargs", f"port={udp_port}"]
-    check_driven(drive_node(tmp_path, lockstep_run, args, ["-i", "udp_multicast", "-c", "239.74.163.2", "--bus-kwargs", f"port={udp_port}"]))
+    # The player is a plain Python process on a 2-core machine: one CI run saw a playback
+    # gap over the default 15 ms input timeout 0.7 s into the capture. This test is about
+    # --to-bus driving the node, so the inputs time out after 50 ms here; the default
+    # timeout under real-time load is what bench/realtime.py, the soak and the flood test check.
+    cfg = tmp_path / "player_gaps.yaml"
+    cfg.write_text("wire:\n  timeout_cycles: 10\n")
+    monitor = ["-i", "udp_multicast", "-c", "239.74.163.2", "--bus-kwargs", f"port={udp_port}"]
+    check_driven(drive_node(tmp_path, lockstep_run, args, monitor, ["--config", str(cfg)]))
 
 
 @pytest.mark.vcan
