@@ -219,10 +219,10 @@ def errsim_against_running_loop(tmp_path, bus_args, spec, contract, realtime=Tru
     lock-step where a machine is too slow for real time (the emulated VM)."""
     out = tmp_path / "rt"
     mode = ["--realtime", "--sched-fifo"] if realtime else []
-    scen = "realtime_10s"
-    if not realtime:  # long enough for a slow machine; stopped with SIGTERM once checked
-        scen = str(tmp_path / "long.yaml")
-        (tmp_path / "long.yaml").write_text((ROOT / "configs/scenarios/realtime_10s.yaml").read_text().replace("duration_s: 10.0", "duration_s: 300"))
+    # long enough for a slow machine (a CI run once took over 10 s for the injections and
+    # the two monitors); stopped with SIGTERM once checked
+    scen = str(tmp_path / "long.yaml")
+    (tmp_path / "long.yaml").write_text((ROOT / "configs/scenarios/realtime_10s.yaml").read_text().replace("duration_s: 10.0", "duration_s: 300"))
     run = subprocess.Popen(
         [sys.executable, "-m", "abs_testcell.cli", "run", scen, *mode, "--out", str(out), "--no-plot", *bus_args],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
@@ -254,14 +254,13 @@ def errsim_against_running_loop(tmp_path, bus_args, spec, contract, realtime=Tru
         _watch(bus, "restart", lambda m: m.arbitration_id == dg_id and dec(m)["BusState"] == "ERROR_ACTIVE", 5)
         mon = run_py(["-m", "abs_node.cli", "monitor", "--once", "--duration", "60", *bus_args], timeout=120)
         assert "state FAULT" in mon.stdout and "fault BUS_OFF" in mon.stdout, mon.stdout
-        if not realtime:
-            run.terminate()  # the runner closes the log and exits 130
+        run.terminate()  # the runner closes the log and exits 130
         o, e = run.communicate(timeout=300)
     finally:
         if run.poll() is None:
             run.kill()
         bus.shutdown()
-    assert run.returncode == (0 if realtime else 130), e[-2000:]
+    assert run.returncode == 130, e[-2000:]
     d = read_log(out / "run.log")
     errs = [m for m in iter_log(out / "run.log") if m.is_error_frame]
     assert [m.arbitration_id for m in errs] == [0x204, 0x040, 0x100]  # passive with its count, bus-off, restarted
