@@ -220,9 +220,14 @@ def errsim_against_running_loop(tmp_path, bus_args, spec, contract, realtime=Tru
     out = tmp_path / "rt"
     mode = ["--realtime", "--sched-fifo"] if realtime else []
     # long enough for a slow machine (a CI run once took over 10 s for the injections and
-    # the two monitors); stopped with SIGTERM once checked
+    # the two monitors); stopped with SIGTERM once checked. The inputs time out after 50 ms:
+    # this test is about error frames, and a CI run once saw a start-up scheduling gap over
+    # the default 15 ms latch WHEEL_SPEED_TIMEOUT before braking (input timing has its own tests)
     scen = str(tmp_path / "long.yaml")
-    (tmp_path / "long.yaml").write_text((ROOT / "configs/scenarios/realtime_10s.yaml").read_text().replace("duration_s: 10.0", "duration_s: 300"))
+    (tmp_path / "long.yaml").write_text(
+        (ROOT / "configs/scenarios/realtime_10s.yaml").read_text().replace("duration_s: 10.0", "duration_s: 300")
+        + "controller:\n  wire: {timeout_cycles: 10}\n"
+    )
     run = subprocess.Popen(
         [sys.executable, "-m", "abs_testcell.cli", "run", scen, *mode, "--out", str(out), "--no-plot", *bus_args],
         cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
