@@ -43,10 +43,11 @@ class RunResult:
     wall_s: float
     bus: str
     lockstep: bool
+    failure: str = ""  # why the run ended early (a node exited before the plant's end)
 
     @property
     def ok(self) -> bool:
-        return self.plant_rc == 0 and self.abs_rc == 0
+        return self.plant_rc == 0 and self.abs_rc == 0 and not self.failure
 
 
 def resolved_configs(
@@ -153,6 +154,7 @@ def run_scenario(
         preexec_fn=_die_with_parent,
     )
     plant_proc: subprocess.Popen | None = None
+    failure = ""
     recorder: Recorder | None = None
     notifier = None
     rec_bus = None
@@ -178,6 +180,10 @@ def run_scenario(
         while plant_proc.poll() is None:
             time.sleep(0.05)
             if abs_proc.poll() is not None:
+                # the controller is gone: a lock-step plant would wait out every cycle for
+                # its command, so the run ends here, as a failure
+                failure = f"abs-node exited ({abs_proc.returncode}) during the run: {_tail(out / 'abs_node.stderr')}"
+                _terminate(plant_proc)
                 break
             if time.monotonic() > limit:
                 _terminate(plant_proc)
@@ -188,6 +194,8 @@ def run_scenario(
                 progress.flush()
                 last = time.monotonic()
         plant_rc = plant_proc.wait()
+        if plant_rc != 0 and not failure:
+            failure = f"plant-node exited ({plant_rc}): {_tail(out / 'plant_node.stderr')}"
         abs_rc = _terminate(abs_proc)
         time.sleep(0.2)  # let the controller's last (passive) frame reach the recorder
         if progress is not None:
@@ -208,7 +216,7 @@ def run_scenario(
         plant_err.close()
         ready.unlink(missing_ok=True)
         signal.signal(signal.SIGTERM, previous)
-    return RunResult(out, log_path, plant_rc, abs_rc, time.monotonic() - t_start, why, lockstep)
+    return RunResult(out, log_path, plant_rc, abs_rc, time.monotonic() - t_start, why, lockstep, failure)
 
 
 def _sigterm_as_interrupt(signum: int, frame: Any) -> None:  # noqa: ARG001

@@ -197,10 +197,12 @@ def test_a_full_transmit_queue_is_counted_and_faults_without_blocking(contract):
 # ---------------------------------------------------------------- real time, injected from outside
 
 
-def _watch(bus, until, pred, deadline_s, contract=None):
+def _watch(bus, until, pred, deadline_s, contract=None, run=None):
     end = time.monotonic() + deadline_s
     last = None
     while time.monotonic() < end:
+        if run is not None and run.poll() is not None:
+            pytest.fail(f"the run ended (exit {run.returncode}) before {until}")
         try:
             m = bus.recv(timeout=0.1)
         except can.CanOperationError:  # ENETDOWN, reported once on this socket after a link flap
@@ -211,6 +213,22 @@ def _watch(bus, until, pred, deadline_s, contract=None):
             last = m
     seen = contract.db.decode_message(last.arbitration_id, last.data) if (last and contract) else last
     pytest.fail(f"not seen within {deadline_s} s: {until}; last ABS_STATUS: {seen}")
+
+
+def _run_diagnostics(run, out) -> str:
+    """What the runner and both nodes said, for a failure message (a CI log is all there is)."""
+    if run.poll() is None:
+        run.terminate()
+    try:
+        _, err = run.communicate(timeout=60)
+    except subprocess.TimeoutExpired:
+        run.kill()
+        _, err = run.communicate()
+    lines = [f"runner exit {run.returncode}: " + " | ".join(err.replace("\r", "\n").splitlines()[-4:])]
+    for name in ("abs_node.stderr", "plant_node.stderr"):
+        f = out / name
+        lines.append(f"{name}: " + (" | ".join(f.read_text(errors="replace").splitlines()[-8:]) if f.exists() else "(none)"))
+    return "\n".join(lines)
 
 
 def errsim_against_running_loop(tmp_path, bus_args, spec, contract, realtime=True):
@@ -238,7 +256,7 @@ def errsim_against_running_loop(tmp_path, bus_args, spec, contract, realtime=Tru
     cmd_id = contract.message("VALVE_CMD").frame_id
     dec = lambda m: contract.db.decode_message(m.arbitration_id, m.data)  # noqa: E731
     try:
-        _watch(bus, "ACTIVE", lambda m: m.arbitration_id == st_id and dec(m)["State"] == "ACTIVE", 180)
+        _watch(bus, "ACTIVE", lambda m: m.arbitration_id == st_id and dec(m)["State"] == "ACTIVE", 180, contract, run)
         # (generous: starting Python and python-can takes over ten seconds in the emulated VM)
         mon = run_py(["-m", "abs_node.cli", "monitor", "--once", "--duration", "60", *bus_args], timeout=120)
         assert mon.returncode == 0, mon.stderr
@@ -261,6 +279,8 @@ def errsim_against_running_loop(tmp_path, bus_args, spec, contract, realtime=Tru
         assert "state FAULT" in mon.stdout and "fault BUS_OFF" in mon.stdout, mon.stdout
         run.terminate()  # the runner closes the log and exits 130
         o, e = run.communicate(timeout=300)
+    except (AssertionError, pytest.fail.Exception) as exc:
+        pytest.fail(f"{exc}\n{_run_diagnostics(run, out)}")
     finally:
         if run.poll() is None:
             run.kill()

@@ -142,3 +142,57 @@ def test_abs_node_sigterm_sends_passive_and_exits_0(tmp_path, udp_port):
         assert isinstance(got, can.Message)
     finally:
         bus.shutdown()
+
+
+def test_a_controller_that_dies_mid_run_ends_the_run_as_a_failure(tmp_path, udp_port):
+    """Lock-step: with the controller gone the plant would wait out every cycle for a
+    command; the runner sees the controller exit, stops the plant and fails at once."""
+    import os
+    import signal
+    import subprocess
+    import sys
+    import time
+
+    from .conftest import ROOT
+
+    scen = tmp_path / "long.yaml"
+    scen.write_text((ROOT / "configs/scenarios/realtime_10s.yaml").read_text().replace("duration_s: 10.0", "duration_s: 300"))
+    out = tmp_path / "out"
+    run = subprocess.Popen(
+        [sys.executable, "-m", "abs_testcell.cli", "run", str(scen), "--out", str(out), "--no-plot",
+         "-i", "udp_multicast", "--bus-kwargs", f"port={udp_port}"],
+        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
+    )
+    try:
+        pid = None
+        for _ in range(1200):  # the controller's pid, once the plant runs and frames are logged
+            pids = _pids_with(f"--config\0{out}/abs_node.yaml")
+            log = out / "run.log"
+            if pids and log.exists() and log.stat().st_size > 50_000:
+                pid = pids[0]
+                break
+            time.sleep(0.05)
+        assert pid is not None, "the run never got going"
+        os.kill(pid, signal.SIGKILL)
+        _, err = run.communicate(timeout=60)
+    finally:
+        if run.poll() is None:
+            run.kill()
+    assert run.returncode == 1, err[-1500:]
+    assert "error: abs-node exited (-9) during the run" in err, err[-1500:]
+    assert not _pids_with(f"--config\0{out}/plant.yaml")  # the plant was stopped too
+
+
+def _pids_with(arg: str) -> list[int]:
+    """Processes whose command line (NUL-separated, from /proc) contains ``arg``."""
+    from pathlib import Path
+
+    found = []
+    for d in Path("/proc").iterdir():
+        if d.name.isdigit():
+            try:
+                if arg in (d / "cmdline").read_bytes().decode(errors="replace"):
+                    found.append(int(d.name))
+            except OSError:
+                continue
+    return found

@@ -52,7 +52,8 @@ def _do(args: argparse.Namespace) -> int:
     )
     print(f"bus: {res.bus}; log: {res.log_path} ({res.wall_s:.1f} s wall)", file=sys.stderr)
     if not res.ok:
-        print(f"error: plant-node exited {res.plant_rc}, abs-node exited {res.abs_rc} (see {out}/*.stderr)", file=sys.stderr)
+        why = res.failure or f"plant-node exited {res.plant_rc}, abs-node exited {res.abs_rc}"
+        print(f"error: {why} (see {out}/*.stderr)", file=sys.stderr)
         return 1
     data = read_log(res.log_path)
     metrics = report.compute(data)

@@ -56,6 +56,7 @@ def _do(args: argparse.Namespace) -> int:
             f"{st.cycles} cycles, {cell.cycle_time:.3f} s simulated, "
             f"stopped at {cell.stopped_at if cell.stopped_at is not None else '-'} s, "
             f"{st.commands} commands, {st.rejected_commands} rejected, {st.lost_commands} cycles without one, "
+            f"{st.send_errors} send errors, {st.receive_errors} receive errors, "
             + "".join(f"{v} {k.replace('_', ' ')}, " for k, v in sorted(st.extra.items())) +
             f"{st.late_cycles} late cycles (worst {st.worst_lateness_us:.0f} us); real time: {rt_line}",
             file=sys.stderr,
