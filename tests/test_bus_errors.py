@@ -220,10 +220,11 @@ def _run_diagnostics(run, out) -> str:
     if run.poll() is None:
         run.terminate()
     try:
-        _, err = run.communicate(timeout=60)
+        run.wait(timeout=60)
     except subprocess.TimeoutExpired:
         run.kill()
-        _, err = run.communicate()
+        run.wait()
+    err = run.err_path.read_text(errors="replace")
     lines = [f"runner exit {run.returncode}: " + " | ".join(err.replace("\r", "\n").splitlines()[-4:])]
     for name in ("abs_node.stderr", "plant_node.stderr"):
         f = out / name
@@ -246,10 +247,15 @@ def errsim_against_running_loop(tmp_path, bus_args, spec, contract, realtime=Tru
         (ROOT / "configs/scenarios/realtime_10s.yaml").read_text().replace("duration_s: 10.0", "duration_s: 300")
         + "controller:\n  wire: {timeout_cycles: 10}\n"
     )
-    run = subprocess.Popen(
-        [sys.executable, "-m", "abs_testcell.cli", "run", scen, *mode, "--out", str(out), "--no-plot", *bus_args],
-        cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True,
-    )
+    # the runner's output goes to a file: its progress line would fill an undrained pipe
+    # within minutes and block it
+    run_err = tmp_path / "runner.stderr"
+    with open(run_err, "w") as err_file:
+        run = subprocess.Popen(
+            [sys.executable, "-m", "abs_testcell.cli", "run", scen, *mode, "--out", str(out), "--no-plot", *bus_args],
+            cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err_file, text=True,
+        )
+    run.err_path = run_err
     bus, _ = open_bus(spec)
     st_id = contract.message("ABS_STATUS").frame_id
     dg_id = contract.message("ABS_DIAG").frame_id
@@ -278,7 +284,8 @@ def errsim_against_running_loop(tmp_path, bus_args, spec, contract, realtime=Tru
         mon = run_py(["-m", "abs_node.cli", "monitor", "--once", "--duration", "60", *bus_args], timeout=120)
         assert "state FAULT" in mon.stdout and "fault BUS_OFF" in mon.stdout, mon.stdout
         run.terminate()  # the runner closes the log and exits 130
-        o, e = run.communicate(timeout=300)
+        run.wait(timeout=300)
+        e = run_err.read_text(errors="replace")
     except (AssertionError, pytest.fail.Exception) as exc:
         pytest.fail(f"{exc}\n{_run_diagnostics(run, out)}")
     finally:
