@@ -200,19 +200,22 @@ def test_a_full_transmit_queue_is_counted_and_faults_without_blocking(contract):
 def _watch(bus, until, pred, deadline_s, contract=None, run=None):
     end = time.monotonic() + deadline_s
     last = None
+    errors, last_error = 0, None
     while time.monotonic() < end:
         if run is not None and run.poll() is not None:
             pytest.fail(f"the run ended (exit {run.returncode}) before {until}")
         try:
             m = bus.recv(timeout=0.1)
-        except can.CanOperationError:  # ENETDOWN, reported once on this socket after a link flap
+        except can.CanOperationError as exc:  # ENETDOWN, reported once on this socket after a link flap
+            errors, last_error = errors + 1, exc
+            time.sleep(0.01)
             continue
         if m is not None and pred(m):
             return m, time.monotonic()
         if m is not None and m.arbitration_id == 0x200:
             last = m
     seen = contract.db.decode_message(last.arbitration_id, last.data) if (last and contract) else last
-    pytest.fail(f"not seen within {deadline_s} s: {until}; last ABS_STATUS: {seen}")
+    pytest.fail(f"not seen within {deadline_s} s: {until}; last ABS_STATUS: {seen}; {errors} receive errors on the test's socket (last: {last_error})")
 
 
 def _run_diagnostics(run, out) -> str:
