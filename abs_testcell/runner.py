@@ -43,11 +43,11 @@ class RunResult:
     wall_s: float
     bus: str
     lockstep: bool
-    failure: str = ""  # why the run ended early (a node exited before the plant's end)
+    failure: str = ""  # what went wrong (a node exited non-zero or before the plant's end); "" if nothing
 
     @property
     def ok(self) -> bool:
-        return self.plant_rc == 0 and self.abs_rc == 0 and not self.failure
+        return not self.failure
 
 
 def resolved_configs(
@@ -197,6 +197,8 @@ def run_scenario(
         if plant_rc != 0 and not failure:
             failure = f"plant-node exited ({plant_rc}): {_tail(out / 'plant_node.stderr')}"
         abs_rc = _terminate(abs_proc)
+        if abs_rc != 0 and not failure:
+            failure = f"abs-node exited ({abs_rc}): {_tail(out / 'abs_node.stderr')}"
         time.sleep(0.2)  # let the controller's last (passive) frame reach the recorder
         if progress is not None:
             pg = recorder.progress

@@ -218,7 +218,7 @@ def _watch(bus, until, pred, deadline_s, contract=None, run=None):
     pytest.fail(f"not seen within {deadline_s} s: {until}; last ABS_STATUS: {seen}; {errors} receive errors on the test's socket (last: {last_error})")
 
 
-def _run_diagnostics(run, out) -> str:
+def _run_diagnostics(run, run_err, out) -> str:
     """What the runner and both nodes said, for a failure message (a CI log is all there is)."""
     if run.poll() is None:
         run.terminate()
@@ -227,7 +227,7 @@ def _run_diagnostics(run, out) -> str:
     except subprocess.TimeoutExpired:
         run.kill()
         run.wait()
-    err = run.err_path.read_text(errors="replace")
+    err = run_err.read_text(errors="replace")
     lines = [f"runner exit {run.returncode}: " + " | ".join(err.replace("\r", "\n").splitlines()[-4:])]
     for name in ("abs_node.stderr", "plant_node.stderr"):
         f = out / name
@@ -258,7 +258,6 @@ def errsim_against_running_loop(tmp_path, bus_args, spec, contract, realtime=Tru
             [sys.executable, "-m", "abs_testcell.cli", "run", scen, *mode, "--out", str(out), "--no-plot", *bus_args],
             cwd=ROOT, stdout=subprocess.DEVNULL, stderr=err_file, text=True,
         )
-    run.err_path = run_err
     bus, _ = open_bus(spec)
     st_id = contract.message("ABS_STATUS").frame_id
     dg_id = contract.message("ABS_DIAG").frame_id
@@ -290,7 +289,7 @@ def errsim_against_running_loop(tmp_path, bus_args, spec, contract, realtime=Tru
         run.wait(timeout=300)
         e = run_err.read_text(errors="replace")
     except (AssertionError, pytest.fail.Exception) as exc:
-        pytest.fail(f"{exc}\n{_run_diagnostics(run, out)}")
+        pytest.fail(f"{exc}\n{_run_diagnostics(run, run_err, out)}")
     finally:
         if run.poll() is None:
             run.kill()

@@ -30,7 +30,7 @@ def _do(args: argparse.Namespace) -> int:
     def on_bus(sc: str, out: Path, law: str) -> Path:
         res = run_scenario(sc, out, bus=spec, law=law)
         if not res.ok:
-            raise UserError(f"{sc} with {law}: " + (res.failure or f"plant-node exited {res.plant_rc}, abs-node {res.abs_rc}"), 1)
+            raise UserError(f"{sc} with {law}: {res.failure}", 1)
         return res.log_path
 
     doc = run_compare(

@@ -52,8 +52,7 @@ def _do(args: argparse.Namespace) -> int:
     )
     print(f"bus: {res.bus}; log: {res.log_path} ({res.wall_s:.1f} s wall)", file=sys.stderr)
     if not res.ok:
-        why = res.failure or f"plant-node exited {res.plant_rc}, abs-node exited {res.abs_rc}"
-        print(f"error: {why} (see {out}/*.stderr)", file=sys.stderr)
+        print(f"error: {res.failure} (see {out}/*.stderr)", file=sys.stderr)
         return 1
     data = read_log(res.log_path)
     metrics = report.compute(data)
