@@ -17,6 +17,7 @@ from __future__ import annotations
 
 import logging
 import socket
+import time
 from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, Mapping
@@ -201,6 +202,20 @@ def set_receive_buffer(bus: can.BusABC, interface: str, size: int) -> str:
             size, got,
         )
     return f", receive buffer {got} bytes"
+
+
+def recv_counted(bus: can.BusABC, timeout: float, stats: Any) -> can.Message | None:
+    """``bus.recv`` for a node's loop, which must outlive its bus: a receive error
+    (ENETDOWN after a link flap, a closed socket) adds one to ``stats.receive_errors``,
+    is logged the first time, and gives None, so the loop goes on with its cycles."""
+    try:
+        return bus.recv(timeout=timeout)
+    except can.CanError as exc:
+        stats.receive_errors += 1
+        if stats.receive_errors == 1:
+            log.warning("receive failed: %s (counted; the loop goes on)", exc)
+        time.sleep(min(timeout, 0.001))  # a socket that fails at once must not spin the loop
+        return None
 
 
 def add_bus_arguments(parser: Any) -> None:

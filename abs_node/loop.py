@@ -18,6 +18,8 @@ from dataclasses import dataclass
 
 import can
 
+from abs_common.bus import recv_counted
+
 from .node import BUS_STATES, AbsNode
 
 log = logging.getLogger(__name__)
@@ -30,6 +32,7 @@ class LoopStats:
     frames_in: int = 0
     frames_out: int = 0
     send_errors: int = 0
+    receive_errors: int = 0
     compute_us: list[float] | None = None
 
 
@@ -67,11 +70,7 @@ def run(
         timeout = 0.1
         if wall and watchdog_at is not None:
             timeout = max(0.0, (watchdog_at - time.monotonic_ns()) / 1e9)
-        try:
-            msg = bus.recv(timeout=timeout)
-        except can.CanError as exc:
-            log.warning("receive failed: %s", exc)
-            msg = None
+        msg = recv_counted(bus, timeout, stats)
         now = time.monotonic_ns()
         if tick is not None:
             tick(now)

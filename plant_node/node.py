@@ -25,6 +25,7 @@ from typing import Callable
 
 import can
 
+from abs_common.bus import recv_counted
 from abs_common.errframes import error_frame
 from abs_common.dbc import Contract, load_contract
 from abs_common.e2e import Profile2
@@ -216,20 +217,6 @@ def _send(bus: can.BusABC, node: PlantNode, frames: list[can.Message]) -> None:
             log.debug("send failed: %s", exc)
 
 
-def _recv(bus: can.BusABC, node: PlantNode, timeout: float) -> can.Message | None:
-    """One received frame or None; a receive error (ENETDOWN after a link flap, a
-    closed socket) is counted and logged, and the cycles go on: the plant is the
-    test cell and keeps running whatever the bus does."""
-    try:
-        return bus.recv(timeout=timeout)
-    except can.CanError as exc:
-        node.stats.receive_errors += 1
-        if node.stats.receive_errors == 1:
-            log.warning("receive failed: %s (counted; the cell keeps running)", exc)
-        time.sleep(min(timeout, 0.001))  # a socket that fails at once must not spin the loop
-        return None
-
-
 def run_lockstep(
     bus: can.BusABC,
     node: PlantNode,
@@ -247,7 +234,7 @@ def run_lockstep(
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 break
-            msg = _recv(bus, node, min(remaining, 0.1))
+            msg = recv_counted(bus, min(remaining, 0.1), node.stats)
             if msg is None:
                 continue
             if msg.arbitration_id == node.cmd_id:
@@ -293,7 +280,7 @@ def run_realtime(
         remaining = next_deadline - now
         # sleep in recv until shortly before the deadline, then poll: a timed wake-up is
         # late by up to a millisecond on a loaded machine, a poll is not
-        msg = _recv(bus, node, (remaining - SPIN_NS) / 1e9 if remaining > SPIN_NS else 0.0)
+        msg = recv_counted(bus, (remaining - SPIN_NS) / 1e9 if remaining > SPIN_NS else 0.0, node.stats)
         if msg is None:
             continue
         now = time.monotonic_ns()

@@ -82,3 +82,21 @@ def test_receive_buffer_flag_config_and_bounds(caplog):
         assert got == f", receive buffer {1 << 20} bytes"
     else:
         assert got.startswith(", receive buffer ") and "the kernel gave" in caplog.text
+
+
+def test_a_receive_error_is_counted_and_logged_once_not_raised(caplog):
+    """Both nodes' loops receive through recv_counted: a failing socket (here a closed
+    virtual bus, which raises CanOperationError) costs a count, not the process."""
+    import types
+
+    import can
+
+    from abs_common.bus import recv_counted
+
+    bus = can.Bus(interface="virtual", channel="recv-counted")
+    bus.shutdown()
+    stats = types.SimpleNamespace(receive_errors=0)
+    with caplog.at_level("WARNING", logger="abs_common.bus"):
+        got = [recv_counted(bus, 0.0, stats) for _ in range(3)]
+    assert got == [None, None, None] and stats.receive_errors == 3
+    assert sum("receive failed" in r.getMessage() for r in caplog.records) == 1

@@ -66,7 +66,7 @@ def _do(args: argparse.Namespace) -> int:
             f"on trigger frames and {st.watchdog_steps} watchdog steps, state {node.sup.state}"
             f"{' ' + node.sup.fault if node.sup.state == 'FAULT' else ''}, "
             f"max cycle {tm.max_cycle_us:.0f} us, {tm.late_cycles} late, "
-            f"{node.parser.rejected()} frames rejected, {node.foreign_frames} foreign frames with our IDs, {st.send_errors} send errors; real time: {rt_report.line()}",
+            f"{node.parser.rejected()} frames rejected, {node.foreign_frames} foreign frames with our IDs, {st.send_errors} send errors, {st.receive_errors} receive errors; real time: {rt_report.line()}",
             file=sys.stderr,
         )
     return 0
