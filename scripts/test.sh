@@ -5,4 +5,7 @@ set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 bash scripts/setup.sh
 .venv/bin/python -m pytest -m "not vcan" "$@"
-bash scripts/vcan-tests.sh
+# the VM step sees the distribution's PATH only, so it cannot depend on a program that
+# happens to be on the caller's PATH (an activated venv, ~/.local/bin, pyenv shims)
+env -i HOME="$HOME" PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin LANG=C.UTF-8 \
+  ${VCAN_K:+VCAN_K="$VCAN_K"} bash scripts/vcan-tests.sh

@@ -40,7 +40,8 @@ else
   [ -x "$ROOT/.venv/bin/vng" ] || "$PY" -m pip install -q --disable-pip-version-check -e ".[vm]"
   KERNEL=$(ls -1 /boot/vmlinuz-* | sort -V | tail -n 1)
   t0=$(date +%s)
-  "$ROOT/.venv/bin/vng" --disable-kvm --force-9p --cpus 2 --memory 2G --cwd "$ROOT" --rwdir "$RES" \
+  # vng starts virtme-run (and virtme-ng-init) by name: the venv's bin must be on PATH
+  PATH="$ROOT/.venv/bin:$PATH" "$ROOT/.venv/bin/vng" --disable-kvm --force-9p --cpus 2 --memory 2G --cwd "$ROOT" --rwdir "$RES" \
     --run "$KERNEL" --exec "sh $ROOT/scripts/vm-inner.sh $ROOT $RES '${VCAN_K:-}'" > "$RES/console.log" 2>&1 < /dev/null || true
   echo "vcan-tests: VM finished in $(( $(date +%s) - t0 )) s" >&2
   if [ -f "$RES/pytest.out" ]; then cat "$RES/pytest.out"; else tail -n 30 "$RES/console.log" >&2; fi
