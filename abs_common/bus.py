@@ -179,14 +179,26 @@ def open_bus(spec: BusSpec | None = None, *, default_bitrate: int = 500_000, **e
     return bus, why
 
 
+def _bus_socket(bus: can.BusABC, interface: str) -> socket.socket | None:
+    """The receiving socket of a SocketCAN or udp_multicast bus, else None."""
+    if interface == "socketcan":
+        sock = getattr(bus, "socket", None)
+    elif interface == "udp_multicast":
+        sock = getattr(getattr(bus, "_multicast", None), "_socket", None)
+    else:
+        sock = None
+    return sock if isinstance(sock, socket.socket) else None
+
+
 def set_receive_buffer(bus: can.BusABC, interface: str, size: int) -> str:
-    """Ask the kernel for a ``size``-byte receive queue on a SocketCAN bus, as candump's
-    ``-r`` does: ``SO_RCVBUFFORCE`` (needs CAP_NET_ADMIN), else ``SO_RCVBUF`` (capped
-    at net.core.rmem_max). Frames that arrive while the process is not scheduled wait
-    there instead of being dropped. Returns the text added to the bus description."""
-    sock = getattr(bus, "socket", None)
-    if interface != "socketcan" or not isinstance(sock, socket.socket):
-        log.warning("receive buffer: only SocketCAN buses take one; ignored on %s", interface)
+    """Ask the kernel for a ``size``-byte receive queue on a SocketCAN (or udp_multicast)
+    bus, as candump's ``-r`` does: ``SO_RCVBUFFORCE`` (needs CAP_NET_ADMIN), else
+    ``SO_RCVBUF`` (capped at net.core.rmem_max). Frames that arrive while the process is
+    not scheduled wait there instead of being dropped. Returns the text added to the bus
+    description."""
+    sock = _bus_socket(bus, interface)
+    if sock is None:
+        log.warning("receive buffer: only SocketCAN and udp_multicast buses take one; ignored on %s", interface)
         return ""
     try:
         sock.setsockopt(socket.SOL_SOCKET, getattr(socket, "SO_RCVBUFFORCE", 33), size)

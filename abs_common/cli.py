@@ -1,8 +1,10 @@
-"""Helpers every command-line tool of the project shares."""
+"""Helpers every command-line tool of the project shares: one spelling of each
+option across ``abs-node``, ``plant-node`` and ``abs-testcell``."""
 
 from __future__ import annotations
 
 import argparse
+import json
 import logging
 import os
 import signal
@@ -10,14 +12,94 @@ import threading
 from pathlib import Path
 from typing import Any
 
+from .errors import UserError
+
+
+def version() -> str:
+    """The installed distribution's version (the source tree's when not installed)."""
+    try:
+        from importlib.metadata import PackageNotFoundError, version as dist_version
+
+        return dist_version("abs-testcell")
+    except PackageNotFoundError:
+        from . import __version__
+
+        return __version__
+
 
 def setup_logging(verbosity: int) -> None:
     level = logging.WARNING - 10 * verbosity
     logging.basicConfig(level=max(logging.DEBUG, level), format="%(name)s: %(levelname)s: %(message)s")
 
 
-def add_common_arguments(p: argparse.ArgumentParser) -> None:
-    p.add_argument("-v", "--verbose", action="count", default=0, help="more log output (-vv: debug)")
+def add_common_arguments(p: argparse.ArgumentParser, top: bool = True) -> None:
+    """``-v`` (before or after the subcommand) and, on the top-level parser, ``--version``."""
+    # on a subcommand the default is SUPPRESS, so that it does not reset a -v given before it
+    p.add_argument(
+        "-v", "--verbose", action="count", default=0 if top else argparse.SUPPRESS, help="more log output (-vv: debug)"
+    )
+    if top:
+        p.add_argument("--version", action="version", version=f"%(prog)s {version()}")
+
+
+def subcommand(sub: argparse._SubParsersAction, name: str, **kw: Any) -> argparse.ArgumentParser:
+    """A subcommand parser that also takes ``-v``."""
+    p = sub.add_parser(name, **kw)
+    add_common_arguments(p, top=False)
+    return p
+
+
+def parse_sched_fifo(text: str) -> int:
+    try:
+        prio = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a priority 1..99, got {text!r}") from None
+    if not 1 <= prio <= 99:
+        raise argparse.ArgumentTypeError(f"expected a priority 1..99, got {prio}")
+    return prio
+
+
+def parse_cpu(text: str) -> int:
+    try:
+        cpu = int(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a CPU number, got {text!r}") from None
+    if cpu < 0:
+        raise argparse.ArgumentTypeError(f"expected a CPU number >= 0, got {cpu}")
+    return cpu
+
+
+def add_realtime_arguments(
+    p: argparse.ArgumentParser,
+    default_priority: int,
+    cpu_help: str = "pin the loop to this CPU",
+    cpu_type: Any = parse_cpu,
+    cpu_metavar: str = "N",
+) -> None:
+    """``--sched-fifo [PRIO]``, ``--cpu N``, ``--lock-memory``: the same on every command."""
+    g = p.add_argument_group("real time")
+    g.add_argument(
+        "--sched-fifo", nargs="?", const=default_priority, type=parse_sched_fifo, metavar="PRIO",
+        help=f"run the loop with SCHED_FIFO at this priority (default {default_priority}), where permitted",
+    )
+    g.add_argument("--cpu", type=cpu_type, metavar=cpu_metavar, help=cpu_help)
+    g.add_argument("--lock-memory", action="store_true", help="lock the process memory (mlockall)")
+
+
+def realtime_overrides(args: argparse.Namespace) -> dict[str, Any]:
+    """The ``realtime:`` config section the real-time flags ask for ({} if none given)."""
+    rt: dict[str, Any] = {}
+    if args.sched_fifo is not None:
+        rt.update(sched_fifo=True, priority=args.sched_fifo)
+    if args.cpu is not None:
+        rt["cpu"] = args.cpu
+    if args.lock_memory:
+        rt["lock_memory"] = True
+    return rt
+
+
+def realtime_flags_given(args: argparse.Namespace) -> list[str]:
+    return [f for f, v in (("--sched-fifo", args.sched_fifo), ("--cpu", args.cpu), ("--lock-memory", args.lock_memory or None)) if v is not None]
 
 
 def stop_on_signals() -> threading.Event:
@@ -40,3 +122,58 @@ def mark_ready(path: str | None, text: str = "") -> None:
     tmp = p.with_suffix(p.suffix + ".tmp")
     tmp.write_text(text + "\n", encoding="utf-8")
     os.replace(tmp, p)
+
+
+def write_summary(path: str | None, summary: dict[str, Any]) -> None:
+    """A node's end-of-run counters as JSON (``--summary FILE``), for the orchestrator
+    that checks the run; written atomically."""
+    if not path:
+        return
+    p = Path(path)
+    tmp = p.with_suffix(p.suffix + ".tmp")
+    try:
+        tmp.write_text(json.dumps(summary, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+        os.replace(tmp, p)
+    except OSError as exc:
+        raise UserError(f"--summary {path}: cannot write: {exc.strerror or exc}", 1) from None
+
+
+def output_dir(path: str | Path, option: str = "--out") -> Path:
+    """``path`` as a writable directory (created if missing), or a one-line error."""
+    p = Path(path)
+    for parent in [p, *p.parents]:
+        if parent.exists():
+            if not parent.is_dir():
+                what = "is a file" if parent == p else f"{parent} is a file"
+                raise UserError(f"{option} {path}: {what}, expected a directory")
+            break
+    try:
+        p.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise UserError(f"{option} {path}: cannot create: {exc.strerror or exc}") from None
+    if not os.access(p, os.W_OK | os.X_OK):
+        raise UserError(f"{option} {path}: not writable")
+    return p
+
+
+def build_parser(prog: str, description: str | None, modules: tuple[Any, ...]) -> argparse.ArgumentParser:
+    """The parser of one of the project's commands: ``-v``, ``--version`` and one
+    subcommand per module (each module has ``add_subparser(sub)``), as cantools does."""
+    p = argparse.ArgumentParser(prog=prog, description=description)
+    add_common_arguments(p)
+    sub = p.add_subparsers(dest="command", required=True, metavar="COMMAND")
+    for mod in modules:
+        mod.add_subparser(sub)
+    return p
+
+
+def main_of(prog: str, description: str | None, modules: tuple[Any, ...], argv: list[str] | None = None) -> None:
+    """Parse, set up logging, run the subcommand; errors are one line (``run_cli``)."""
+    from .errors import run_cli
+
+    def _main(av: list[str] | None) -> int:
+        args = build_parser(prog, description, modules).parse_args(av)
+        setup_logging(args.verbose)
+        return int(args.func(args) or 0)
+
+    run_cli(_main, argv)

@@ -89,6 +89,8 @@ def read_yaml(path: str | Path) -> Any:
         raise ConfigError(f"{p}: YAML syntax error: {where}{exc.problem}") from None
     except yaml.YAMLError as exc:
         raise ConfigError(f"{p}: YAML error: {str(exc).splitlines()[0]}") from None
+    except RecursionError:
+        raise ConfigError(f"{p}: nested too deeply to be a configuration") from None
 
 
 def _describe(tp: Any) -> str:
@@ -253,6 +255,8 @@ def build(cls: type[T], data: Any, source: str = "<config>") -> T:
         return _build(cls, data, "")
     except _Fail as exc:
         raise ConfigError(f"{source}: {exc.path}: {exc.message}") from None
+    except RecursionError:
+        raise ConfigError(f"{source}: nested too deeply to be a configuration") from None
 
 
 def load(cls: type[T], path: str | Path) -> T:

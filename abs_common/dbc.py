@@ -9,9 +9,9 @@ from __future__ import annotations
 
 import math
 import os
-import sys
 from dataclasses import dataclass, field
 from functools import lru_cache
+from importlib import resources
 from pathlib import Path
 
 import cantools
@@ -21,21 +21,31 @@ from .e2e import data_id_list
 from .errors import UserError
 
 DBC_NAME = "abs_testcell.dbc"
-_SHARE = Path(sys.prefix) / "share" / "abs-testcell"
-_REPO = Path(__file__).resolve().parents[1]
 
 CRC_SIGNAL = "CRC"
 COUNTER_SIGNAL = "AliveCounter"
 
 
 def data_dir(kind: str) -> Path:
-    """Directory of shipped data (``dbc`` or ``configs``): the source tree when
-    run from a checkout or an editable install, else the installed copy."""
-    for base in (_REPO, _SHARE):
-        candidate = base / kind
-        if candidate.is_dir():
-            return candidate
-    raise UserError(f"cannot find the {kind}/ directory (looked in {_REPO} and {_SHARE})", 1)
+    """Directory of shipped data (``dbc`` or ``configs``): package data of ``abs_common``
+    (``abs_common/data/``, which in a checkout links to the repository's ``dbc/`` and
+    ``configs/``), so it is found from any install: a checkout, a venv, ``--user``, a
+    system or ``--target`` install of the wheel."""
+    base = Path(os.fspath(resources.files("abs_common"))) / "data" / kind
+    if base.is_dir():
+        return base
+    raise UserError(f"cannot find the shipped {kind}/ directory (looked in {base}); reinstall abs-testcell", 1)
+
+
+def shipped_path(path: str | os.PathLike[str]) -> Path:
+    """``path`` as given when it exists or is absolute; else a relative ``dbc/...`` or
+    ``configs/...`` path is looked up among the shipped data (so a config written for the
+    checkout, e.g. ``key_file: configs/keys/demo_cmd.key``, works from any install)."""
+    p = Path(os.path.expandvars(str(path)))
+    if p.is_absolute() or p.exists() or not p.parts or p.parts[0] not in ("dbc", "configs"):
+        return p
+    cand = data_dir(p.parts[0]).joinpath(*p.parts[1:])
+    return cand if cand.exists() else p
 
 
 def default_dbc_path() -> Path:
@@ -168,6 +178,41 @@ class Contract:
         except KeyError:
             raise UserError(f"{self.path}: no message named {name!r}", 2) from None
 
+    def require(
+        self,
+        who: str,
+        reads: dict[str, tuple[str, ...]] | None = None,
+        writes: dict[str, tuple[str, ...]] | None = None,
+        labels: dict[tuple[str, str], tuple[str, ...]] | None = None,
+    ) -> None:
+        """Check that this DBC holds what a node needs, when the node loads it: every
+        message it reads with the signals it reads; every message it writes with exactly
+        the payload signals it writes; the value-table entries it writes. One line
+        (``UserError``, exit 2) names the first thing missing."""
+        where = str(self.path)
+        for name, sigs in (reads or {}).items():
+            spec = self.messages.get(name)
+            if spec is None:
+                raise UserError(f"{where}: no message {name}, which {who} reads", 2)
+            for sig in sigs:
+                if sig not in spec.signals:
+                    raise UserError(f"{where}: message {name} has no signal {sig}, which {who} reads", 2)
+        for name, sigs in (writes or {}).items():
+            spec = self.messages.get(name)
+            if spec is None:
+                raise UserError(f"{where}: no message {name}, which {who} sends", 2)
+            for sig in sigs:
+                if sig not in spec.signals:
+                    raise UserError(f"{where}: message {name} has no signal {sig}, which {who} sends", 2)
+            extra = [x for x in spec.payload_signals if x not in sigs]
+            if extra:
+                raise UserError(f"{where}: message {name} has signal {extra[0]}, which {who} does not know how to fill", 2)
+        for (name, sig), values in (labels or {}).items():
+            table = set(self.message(name).signals[sig].choices.values())
+            for v in values:
+                if v not in table:
+                    raise UserError(f"{where}: {name}.{sig} has no value {v!r} in its value table, which {who} sends", 2)
+
     def sent_by(self, node: str) -> list[MessageSpec]:
         return [m for m in self.messages.values() if node in m.senders]
 
@@ -190,4 +235,4 @@ def _load(path: str) -> Contract:
 
 def load_contract(path: str | os.PathLike[str] | None = None) -> Contract:
     """The contract of ``path`` (default: the project's DBC), parsed once per process."""
-    return _load(str(Path(path) if path is not None else default_dbc_path()))
+    return _load(str(shipped_path(path) if path is not None else default_dbc_path()))

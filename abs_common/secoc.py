@@ -53,16 +53,12 @@ class SecOCError(ConfigError):
 
 def load_key(path: str | os.PathLike[str]) -> bytes:
     """The key in a hex text file. A relative path that does not exist from the current
-    directory is looked up from the project's root (e.g. configs/keys/demo_cmd.key).
+    directory is looked up among the shipped data (e.g. configs/keys/demo_cmd.key).
     Environment variables are expanded: ``${CREDENTIALS_DIRECTORY}/cmd.key`` reads the
     key systemd passes with ``LoadCredential=``."""
-    p = Path(os.path.expandvars(str(path)))
-    if not p.is_absolute() and not p.exists() and p.parts and p.parts[0] == "configs":
-        from .dbc import data_dir
+    from .dbc import shipped_path
 
-        cand = data_dir("configs").parent / p  # the checkout, or the installed share/abs-testcell
-        if cand.exists():
-            p = cand
+    p = shipped_path(path)
     try:
         text = p.read_text(encoding="ascii").strip()
     except OSError as e:

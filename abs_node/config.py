@@ -122,6 +122,11 @@ class AbsConfig:
     dbc: str | None = None
 
     def __post_init__(self) -> None:
+        if self.deadline_ms > self.period_ms:
+            raise ValueError(
+                f"deadline_ms: {self.deadline_ms:g} ms is longer than the period ({self.period_ms:g} ms): "
+                "a command must leave before the next cycle's trigger"
+            )
         dt = self.period_ms / 1000.0
         kv_dt = self.kv_dt_value
         lo, hi = self.controller.beta_range

@@ -13,8 +13,9 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections import Counter
 from collections.abc import Callable
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 
 import can
 
@@ -34,6 +35,7 @@ class LoopStats:
     send_errors: int = 0
     receive_errors: int = 0
     compute_us: list[float] | None = None
+    sent_by_id: Counter = field(default_factory=Counter)  # frames put on the bus, per arbitration ID
 
 
 def send_all(bus: can.BusABC, frames: list[can.Message], stats: LoopStats) -> bool:
@@ -43,6 +45,7 @@ def send_all(bus: can.BusABC, frames: list[can.Message], stats: LoopStats) -> bo
         try:
             bus.send(m, timeout=0.002)
             stats.frames_out += 1
+            stats.sent_by_id[m.arbitration_id] += 1
         except can.CanError as exc:  # full queue (ENOBUFS), bus-off, a closed bus
             stats.send_errors += 1
             ok = False

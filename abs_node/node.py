@@ -8,6 +8,7 @@ runs in real time, in lock-step and in replay. Time is always passed in.
 
 from __future__ import annotations
 
+import logging
 from collections import Counter, deque
 from dataclasses import dataclass, field
 
@@ -17,12 +18,14 @@ from abs_common import errframes
 from abs_common.dbc import Contract, load_contract
 from abs_common.e2e import Profile2
 from abs_common.secoc import CommandAuth
-from abs_common.wire import OK, Codec, Encoder, Parser
+from abs_common.wire import BAD_DLC, OK, RESYNC, Codec, Encoder, Parser
 
 from .config import AbsConfig
 from .control import BRAKE, SPIN, RuleBasedAbs, SlipLaw, WheelControlState, duties, slip_braking
 from .estimator import EstimatorState, SpeedEstimator
-from .supervisor import Supervisor, SupervisorState
+from .supervisor import FAULT_CODES, Supervisor, SupervisorState
+
+log = logging.getLogger(__name__)
 
 G = 9.80665
 RX = ("WHEEL_SPEEDS", "VEHICLE_MOTION", "BRAKE_STATUS")
@@ -35,6 +38,21 @@ SUFFIX = ("_F", "_R")
 BUS_STATES = errframes.STATES
 TX_FAILURE_CYCLES = 3  # consecutive cycles whose command could not be sent
 MAX_HOLD = 3  # periods a stale wheel speed may hold the valves before the law steps anyway
+# what the node reads from the DBC's messages and what it fills in (checked when a DBC loads)
+READS = {
+    "WHEEL_SPEEDS": ("AliveCounter", "WheelSpeed_F", "WheelSpeed_R", "WheelQual_F", "WheelQual_R"),
+    "VEHICLE_MOTION": ("AccelX", "AccelQual", "DrumSpeed"),
+    "BRAKE_STATUS": ("PedalSwitch", "MasterCylPressure", "CaliperPressure_F", "CaliperPressure_R"),
+    "SIM_TIME": ("SimTimeUs",),
+}
+WRITES = {
+    TX_STATUS: ("State", "Active_F", "Active_R", "FaultCode", "VehSpeedEst", "Slip_F", "Slip_R"),
+    "ABS_DIAG": ("SpeedSource", "BusState", "ControllerType", "TargetSlip_F", "TargetSlip_R", "EstConfidence", "FaultWheel", "RejectedFrames"),
+    "ABS_TIMING": ("LateCycles", "WorstLateness", "MaxCycleTime"),
+    TX_CMD: ("TriggerCounter", "Mode_F", "Mode_R", "ApplyDuty_F", "ReleaseDuty_F", "ApplyDuty_R", "ReleaseDuty_R"),
+    TX_AUTH: ("FreshnessLow", "Mac"),
+}
+STATES = ("INIT", "READY", "ACTIVE", "FAULT", "SHUTDOWN")
 CONTROLLER_TYPE = {
     "robust": 0,
     "smc": 1,
@@ -43,6 +61,14 @@ CONTROLLER_TYPE = {
     "rule_based": 4,
     "none": 5,
 }
+
+
+def require_contract(contract: Contract) -> None:
+    """A one-line error unless ``contract`` (a DBC) holds what this node reads and sends."""
+    contract.require(
+        "abs-node", READS, WRITES,
+        {(TX_STATUS, "State"): STATES, (TX_STATUS, "FaultCode"): ("NONE", *FAULT_CODES)},
+    )
 
 
 @dataclass
@@ -81,6 +107,7 @@ class AbsNode:
     def __init__(self, cfg: AbsConfig, contract: Contract | None = None, e2e: Profile2 | None = None) -> None:
         self.cfg = cfg
         self.contract = contract or load_contract(cfg.dbc)
+        require_contract(self.contract)
         self.e2e = e2e or Profile2(cfg.wire.e2e_backend)
         rx = list(RX) + (["SIM_TIME"] if cfg.clock == "sim" else [])
         cycles = {n: self.contract.message(n).effective_cycle_ms(cfg.period_ms) for n in rx}
@@ -126,6 +153,7 @@ class AbsNode:
         self.foreign_frames = 0  # frames with our own IDs that we did not send
         self._sent: deque[tuple[int, bytes]] = deque()
         self._sent_count: Counter = Counter()
+        self._dlc_warned: set[str] = set()
 
     # -- input -------------------------------------------------------------
     def feed(self, msg: can.Message, now_ns: int) -> bool:
@@ -144,14 +172,27 @@ class AbsNode:
             if msg.arbitration_id == self.sim_time_id and len(msg.data) == self.sim_spec.dlc:
                 t_sim = int(self._sim_codec.decode(msg.data)["SimTimeUs"]) * 1000
                 result = self.parser.feed(msg, t_sim)
-                if result == OK:
+                # the simulation's clock: a cycle steps also on the first SIM_TIME after a
+                # counter resynchronisation (bus-off restart), which carries its own time
+                if result == OK or result == RESYNC:
                     self.sim_now_ns = t_sim
                     return True
                 return False
-            self.parser.feed(msg, self.sim_now_ns or 0)
+            if self.parser.feed(msg, self.sim_now_ns or 0) == BAD_DLC:
+                self._wrong_dlc(msg)
             return False
-        self.parser.feed(msg, now_ns)
+        if self.parser.feed(msg, now_ns) == BAD_DLC:
+            self._wrong_dlc(msg)
         return msg.arbitration_id == self.trigger_id and not msg.is_error_frame
+
+    def _wrong_dlc(self, msg: can.Message) -> None:
+        """Say once per message that its frames do not have the DBC's length: the sender
+        most likely works from another DBC (the frames are rejected, the node fails safe)."""
+        spec = self.contract.by_id[msg.arbitration_id]
+        if spec.name not in self._dlc_warned:
+            self._dlc_warned.add(spec.name)
+            log.warning("%s frames are %d bytes long, the DBC (%s) says %d: does the sender use another DBC? (rejected)",
+                        spec.name, len(msg.data), self.contract.path, spec.dlc)
 
     # -- one control cycle ---------------------------------------------------
     def step(self, now_ns: int) -> list[can.Message]:
@@ -328,21 +369,7 @@ class AbsNode:
         if not self.status_frames:
             self.cycle += 1
             return self._remember(self._with_auth(self.command_frame(ws)))
-        fault = sup.fault if sup.state == "FAULT" else "NONE"
-        out = [
-            enc.encode(
-                TX_STATUS,
-                {
-                    "State": sup.state,
-                    "Active_F": int(view.active[0]),
-                    "Active_R": int(view.active[1]),
-                    "FaultCode": fault,
-                    "VehSpeedEst": view.v_est,
-                    "Slip_F": view.slip[0],
-                    "Slip_R": view.slip[1],
-                },
-            )
-        ]
+        out = [self._status_frame(sup.state)]
         if self.cycle % self.diag_every == 0:
             tm = self.timing
             out.append(
@@ -375,6 +402,22 @@ class AbsNode:
         self.cycle += 1
         return self._remember(out)
 
+    def _status_frame(self, state: str) -> can.Message:
+        view, sup = self.view, self.sup
+        active = state != "SHUTDOWN"  # the goodbye: no wheel is controlled any more
+        return self.encoder.encode(
+            TX_STATUS,
+            {
+                "State": state,
+                "Active_F": int(view.active[0] and active),
+                "Active_R": int(view.active[1] and active),
+                "FaultCode": sup.fault if sup.state == "FAULT" else "NONE",
+                "VehSpeedEst": view.v_est,
+                "Slip_F": view.slip[0],
+                "Slip_R": view.slip[1],
+            },
+        )
+
     def _with_auth(self, cmd: can.Message) -> list[can.Message]:
         """The command, and with authentication on its VALVE_CMD_AUTH frame right after it."""
         if self.signer is None:
@@ -398,5 +441,7 @@ class AbsNode:
         return self.command_frame(self.parser.values("WHEEL_SPEEDS"), passive=True)
 
     def passive_frames(self) -> list[can.Message]:
-        """The de-energise command with its authenticator when authentication is on."""
-        return self._remember(self._with_auth(self.passive_command()))
+        """What the node sends when it stops: ABS_STATUS in state SHUTDOWN (so a log tells
+        the goodbye from a cycle's answer), then the de-energise command, with its
+        authenticator when authentication is on."""
+        return self._remember([self._status_frame("SHUTDOWN"), *self._with_auth(self.passive_command())])

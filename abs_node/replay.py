@@ -153,6 +153,8 @@ class ReplayResult:
     read_error: str = ""
     logged_commands: int = 0
     recomputed_commands: int = 0
+    goodbyes: int = 0  # passive commands the node sent as it stopped (after an ABS_STATUS SHUTDOWN): not compared
+    t0: float | None = None  # time of the log's first frame; reported times are relative to it
     pairs: list[Pair] = field(default_factory=list)
     out_frames: list[tuple[float, int, bytes]] = field(default_factory=list)  # (time, id, data) recomputed
 
@@ -169,7 +171,7 @@ class ReplayResult:
             diffs.append(d)
             exact = exact and p.logged == p.recomputed
             if first is None and d > tolerance_pct:
-                first = p.t
+                first = p.t - (self.t0 or 0.0)
         rms = math.sqrt(sum(d * d for d in diffs) / len(diffs))
         return {
             "compared": len(self.pairs),
@@ -257,8 +259,14 @@ def replay(
                 )
             )
 
+    status_id = contract.message("ABS_STATUS").frame_id
+    status_codec = Codec(contract.message("ABS_STATUS").cantools_message)
+    shutdown = contract.choices("ABS_STATUS", "State").get("SHUTDOWN")
+    goodbye_next = False
     for m in chain():
         res.frames += 1
+        if res.t0 is None:
+            res.t0 = m.timestamp
         if progress is not None and res.frames % 20000 == 0:
             progress(res.frames)
         if m.is_error_frame:
@@ -282,9 +290,17 @@ def replay(
                 watchdog_at += period_ns
         if m.arbitration_id == cmd.frame_id and signal_map is None:
             if len(m.data) == cmd.dlc:
-                logged_q.append((m.timestamp, bytes(m.data)))
-                res.logged_commands += 1
+                if goodbye_next:  # the node's last command as it stopped: no cycle's answer
+                    res.goodbyes += 1
+                    goodbye_next = False
+                else:
+                    logged_q.append((m.timestamp, bytes(m.data)))
+                    res.logged_commands += 1
             drain()
+            continue
+        if m.arbitration_id == status_id and signal_map is None and len(m.data) == status_codec.length:
+            if int(status_codec.decode(m.data)["State"]) == shutdown:
+                goodbye_next = True
             continue
         feed = signal_map.translate(m) if signal_map is not None else [m]
         if signal_map is not None and not feed:

@@ -69,6 +69,12 @@ TIMEOUT_CODE = {
     "SIM_TIME": "SIM_CLOCK_TIMEOUT",
 }
 REJECT_CODE = {"CRC": "E2E_CRC", "counter": "E2E_COUNTER", "DLC": "WRONG_DLC"}
+# every code this node can latch (the DBC's ABS_STATUS.FaultCode value table must hold them)
+FAULT_CODES = (
+    *TIMEOUT_CODE.values(), *REJECT_CODE.values(), "LOOP_OVERRUN", "WHEEL_SPEED_QUALITY", "ACCEL_QUALITY",
+    "WHEEL_SPEED_IMPLAUSIBLE", "WHEEL_SPEED_STUCK", "WHEEL_MISMATCH", "ACCEL_OUT_OF_RANGE", "ACCEL_STUCK",
+    "BUS_OFF", "FOREIGN_SENDER", "TX_FAILURE",
+)
 
 
 class Supervisor:

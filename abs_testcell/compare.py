@@ -80,7 +80,8 @@ def run_compare(
     doc = {"scenarios": list(scenarios), "laws": list(laws), "results": results, "mean": mean}
     (out / "compare.json").write_text(json.dumps(doc, indent=2) + "\n", encoding="utf-8")
     (out / "compare.md").write_text(markdown(doc), encoding="utf-8")
-    plot(doc, out / "compare.png")
+    if report.have_matplotlib(out / "compare.png"):
+        plot(doc, out / "compare.png")
     return doc
 
 

@@ -30,6 +30,7 @@ from abs_common.wire import Codec
 log = logging.getLogger(__name__)
 
 LOG_SUFFIXES = (".asc", ".blf", ".log", ".trc", ".csv", ".mf4", ".db")
+LOCKSTEP_EPOCH_S = 946_684_800.0  # 2000-01-01T00:00:00Z: simulation time 0 in every lock-step log
 
 
 @dataclass
@@ -62,9 +63,15 @@ class LogStats:
 
 @dataclass
 class LogData:
+    """Decoded series of a log. Their times are seconds from the log's origin: in a
+    lock-step log (it holds SIM_TIME) simulation time, i.e. the timestamp minus
+    ``LOCKSTEP_EPOCH_S``; in a real-time log the time since its first frame.
+    ``origin`` is that instant as a timestamp of the log."""
+
     path: str
     series: dict[str, Series] = field(default_factory=dict)
     stats: LogStats = field(default_factory=LogStats)
+    origin: float = 0.0
 
     def has(self, name: str) -> bool:
         return name in self.series and len(self.series[name]) > 0
@@ -254,10 +261,15 @@ def read_messages(
         ts, vs = rows.setdefault(spec.name, ([], []))
         ts.append(msg.timestamp)
         vs.append(values)
+    first = min((ts[0] for ts, _ in rows.values()), default=0.0)
+    if "SIM_TIME" in rows:  # lock-step: from the epoch (logs written before it was fixed start at 0)
+        data.origin = LOCKSTEP_EPOCH_S if first >= LOCKSTEP_EPOCH_S - 1.0 else 0.0
+    else:
+        data.origin = first
     for name, (ts, vs) in rows.items():
         keys = vs[0].keys()
         data.series[name] = Series(
-            t=np.asarray(ts, dtype=float),
+            t=np.asarray(ts, dtype=float) - data.origin,
             sig={k: np.asarray([v[k] for v in vs], dtype=float) for k in keys},
         )
     if st.frames == 0:

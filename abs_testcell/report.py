@@ -266,6 +266,32 @@ def write_json(metrics: dict[str, Any], path: str | Path) -> None:
     Path(path).write_text(json.dumps(metrics, indent=2, sort_keys=False) + "\n", encoding="utf-8")
 
 
+def write_invalid(path: str | Path, scenario: str, failure: str, problems: list[str]) -> None:
+    """The report of a run that must not be read for figures: why, and no metrics."""
+    write_json({"scenario": scenario, "valid": False, "failure": failure, "problems": problems}, path)
+
+
+def have_matplotlib(path: str | Path) -> bool:
+    """True where matplotlib (the ``plots`` extra) is installed; else one note on stderr
+    that ``path`` is not written."""
+    try:
+        import matplotlib  # noqa: F401
+    except ImportError:
+        import sys
+
+        print(f"note: {Path(path).name} not written: matplotlib is not installed (pip install 'abs-testcell[plots]')", file=sys.stderr)
+        return False
+    return True
+
+
+def plot_or_note(data: LogData, path: str | Path, title: str = "") -> bool:
+    """``plot``, or one note on stderr where matplotlib is not installed."""
+    if not have_matplotlib(path):
+        return False
+    plot(data, path, title)
+    return True
+
+
 def table(metrics: dict[str, Any]) -> str:
     """A short plain-text summary."""
     r = metrics.get("run", {})

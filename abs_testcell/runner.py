@@ -1,37 +1,52 @@
 """Closed-loop runs: plant-node and abs-node as two processes on one bus.
 
 ``run_scenario`` resolves and validates every config first (so a bad value
-stops before anything starts), writes the resolved files into the output
-directory, starts abs-node, waits until it listens, starts the recorder and
-then plant-node, shows a progress line, and when the plant ends (standstill
-or the scenario's end) stops the controller with SIGTERM (it sends a passive
-command and exits 0) and closes the log.
+stops before anything starts), takes the output directory for itself (a lock:
+two runs never write into one directory), writes the resolved files into it,
+checks that nobody else talks on the bus, starts the recorder and abs-node,
+waits until it listens, starts plant-node, shows a progress line, and when the
+plant ends (standstill or the scenario's end) stops the controller with SIGTERM
+(it sends a passive command and exits 0), drains the bus into the log and
+checks the log (``verdict``): a run whose log is incomplete, or that shows
+what its scenario does not expect, is a failed run.
 """
 
 from __future__ import annotations
 
 import ctypes
+import fcntl
+import logging
 import os
 import random
 import signal
 import subprocess
 import sys
 import time
-from dataclasses import dataclass
+from dataclasses import dataclass, field
 from pathlib import Path
 from typing import Any, TextIO
 
-import can
 import yaml
 
 from abs_common import config as cfgmod
 from abs_common.bus import BusSpec, open_bus, resolve
-from abs_common.dbc import load_contract
-from abs_common.errors import UserError
+from abs_common.cli import output_dir
+from abs_common.dbc import Contract, load_contract
+from abs_common.errors import ConfigError, UserError, sigterm_as_interrupt
 from abs_node.config import AbsConfig, default_abs_path
+from abs_node.node import require_contract as abs_require
 from plant_node.config import PlantConfig, default_plant_path, load_scenario
+from plant_node.node import require_contract as plant_require
 
-from .recorder import Recorder
+from . import verdict
+from .logdata import LogData, LogStats, iter_log, read_messages
+from .recorder import BusRecorder, Recorder
+
+log = logging.getLogger(__name__)
+
+QUIET_CHECK_S = 0.3  # the bus must be silent this long before a run starts
+OUTPUTS = ("report.json", "report.png", "replay.json", "abs_node.stderr", "plant_node.stderr",
+           "abs_node.summary.json", "plant_node.summary.json", ".abs_ready")
 
 
 @dataclass
@@ -43,7 +58,9 @@ class RunResult:
     wall_s: float
     bus: str
     lockstep: bool
-    failure: str = ""  # what went wrong (a node exited non-zero or before the plant's end); "" if nothing
+    failure: str = ""  # what went wrong (a node failed, or the log says the run is invalid); "" if nothing
+    problems: list[str] = field(default_factory=list)  # the verdict's findings on the log
+    data: LogData | None = None  # the decoded log (when it could be read)
 
     @property
     def ok(self) -> bool:
@@ -53,24 +70,95 @@ class RunResult:
 def resolved_configs(
     scenario_name: str, plant_path: str | None, abs_path: str | None, law: str | None
 ) -> tuple[Any, Path, dict, dict]:
-    """(scenario, scenario path, plant raw dict, controller raw dict), all validated."""
+    """(scenario, scenario path, plant raw dict, controller raw dict), all validated,
+    and checked against each other and the DBC."""
     scenario, spath = load_scenario(scenario_name)
     pp = Path(plant_path) if plant_path else default_plant_path()
     ap = Path(abs_path) if abs_path else default_abs_path()
-    plant_raw = cfgmod.deep_merge(cfgmod.read_yaml(pp) or {}, scenario.plant)
-    abs_raw = cfgmod.deep_merge(cfgmod.read_yaml(ap) or {}, scenario.controller)
+    plant_file = cfgmod.read_yaml(pp) or {}
+    abs_file = cfgmod.read_yaml(ap) or {}
+    for p, raw in ((pp, plant_file), (ap, abs_file)):
+        if not isinstance(raw, dict):
+            raise ConfigError(f"{p}: (top level): expected a mapping")
+    plant_raw = cfgmod.deep_merge(plant_file, scenario.plant)
+    abs_raw = cfgmod.deep_merge(abs_file, scenario.controller)
+    given = abs_raw.get("period_ms")
+    if given is not None and given != scenario.period_ms:
+        log.warning(
+            "the scenario's period_ms %g overrides period_ms %g of the controller config (%s): both nodes run on the scenario's period",
+            scenario.period_ms, given, ap if "period_ms" in abs_file else f"{spath}: controller",
+        )
     abs_raw["period_ms"] = scenario.period_ms
     if law:
         abs_raw.setdefault("controller", {})["law"] = law
-    cfgmod.build(PlantConfig, plant_raw, f"{spath}: plant (on {pp})")
-    cfgmod.build(AbsConfig, abs_raw, f"{spath}: controller (on {ap})")
+    plant_cfg = cfgmod.build(PlantConfig, plant_raw, f"{spath}: plant (on {pp})")
+    abs_cfg = cfgmod.build(AbsConfig, abs_raw, f"{spath}: controller (on {ap})")
+    plant_c = load_contract(plant_cfg.dbc)
+    abs_c = load_contract(abs_cfg.dbc)
+    plant_require(plant_c)
+    abs_require(abs_c)
+    same_contract(plant_c, abs_c)
+    check_scenario(scenario, spath, plant_c)
     return scenario, spath, plant_raw, abs_raw
+
+
+def _layout(contract: Contract, name: str) -> tuple:
+    m = contract.message(name)
+    sig = tuple(
+        (s.name, s.start, s.length, s.byte_order, s.is_signed, float(s.scale), float(s.offset))
+        for s in sorted(m.cantools_message.signals, key=lambda s: s.name)
+    )
+    return (m.frame_id, m.dlc, m.data_id, sig)
+
+
+def same_contract(plant: Contract, ctrl: Contract) -> None:
+    """The two nodes must speak the same frames: every message both DBCs hold has the
+    same ID, DLC, Data ID and signal layout (else: one line naming the first that differs)."""
+    if plant.path == ctrl.path:
+        return
+    for name in sorted(set(plant.messages) & set(ctrl.messages)):
+        a, b = _layout(plant, name), _layout(ctrl, name)
+        if a != b:
+            what = ("ID", "DLC", "E2EDataID", "signal layout")
+            i = next(k for k in range(4) if a[k] != b[k])
+            detail = f": {b[i]} against {a[i]}" if i < 3 else ""
+            raise ConfigError(
+                f"the controller's DBC ({ctrl.path}) and the plant's ({plant.path}) disagree on {name}: {what[i]}{detail}"
+            )
+
+
+def check_scenario(scenario: Any, spath: Path, contract: Contract) -> None:
+    """What a scenario names must exist: a wire fault's message, an expected fault code."""
+    plant_msgs = [m.name for m in contract.sent_by("PLANT")]
+    for i, f in enumerate(scenario.faults):
+        if f.kind in ("frames_stopped", "crc_corrupt", "counter_frozen", "counter_jump", "wrong_dlc"):
+            if f.message not in ("sensors", "all") and f.message not in plant_msgs:
+                raise ConfigError(
+                    f"{spath}: faults[{i}].message: {f.message!r} is no message the plant sends "
+                    f"(expected sensors, all, or one of: {', '.join(plant_msgs)})"
+                )
+    codes = set(contract.message("ABS_STATUS").signals["FaultCode"].choices.values()) - {"NONE"}
+    for code in scenario.expect_faults:
+        if code not in codes:
+            raise ConfigError(f"{spath}: expect_faults: {code!r} is no fault code of the DBC (one of: {', '.join(sorted(codes))})")
+
+
+def check_fault_codes(codes: list[str] | tuple[str, ...], contract: Contract, option: str = "--expect-fault") -> None:
+    known = set(contract.message("ABS_STATUS").signals["FaultCode"].choices.values()) - {"NONE"}
+    for c in codes:
+        if c not in known:
+            raise UserError(f"{option} {c!r}: no such fault code (one of: {', '.join(sorted(known))})")
 
 
 def bus_for_run(spec: BusSpec) -> tuple[str, str | None, dict[str, Any], str]:
     """Resolve the bus once for all processes; a private udp_multicast port unless one is given."""
     given_port = "port" in spec.kwargs
     interface, channel, kwargs, why = resolve(spec)
+    if interface == "virtual":
+        raise UserError(
+            "-i virtual: python-can's virtual bus joins buses inside one process only, and a run has two "
+            "(plant-node and abs-node): use udp_multicast or socketcan (abs-testcell compare runs in one process)"
+        )
     if interface == "udp_multicast" and not given_port:
         kwargs["port"] = random.Random(os.getpid() ^ time.time_ns()).randint(44000, 60000)
         why = why.rsplit(" port ", 1)[0] + f" port {kwargs['port']}"
@@ -107,6 +195,62 @@ def _terminate(proc: subprocess.Popen, grace: float = 10.0) -> int:
     return proc.returncode
 
 
+class OutputLock:
+    """An exclusive lock on an output directory for the length of a run (``flock`` on
+    ``DIR/.lock``, released by the kernel if the run dies)."""
+
+    def __init__(self, out: Path) -> None:
+        self.path = out / ".lock"
+        self.fh = open(self.path, "a+", encoding="utf-8")
+        try:
+            fcntl.flock(self.fh, fcntl.LOCK_EX | fcntl.LOCK_NB)
+        except OSError:
+            self.fh.seek(0)
+            holder = self.fh.read().strip() or "?"
+            self.fh.close()
+            raise UserError(f"--out {out}: another run (pid {holder}) is writing into it; use another directory", 1) from None
+        self.fh.seek(0)
+        self.fh.truncate()
+        self.fh.write(f"{os.getpid()}\n")
+        self.fh.flush()
+
+    def release(self) -> None:
+        try:
+            self.fh.seek(0)
+            self.fh.truncate()
+        finally:
+            self.fh.close()  # closing drops the flock
+
+
+def clear_outputs(out: Path) -> None:
+    """Remove what an earlier run left in ``out`` (logs of any format, report, plot,
+    summaries), so nothing stale is taken for this run's."""
+    for name in OUTPUTS:
+        (out / name).unlink(missing_ok=True)
+    for p in out.glob("run.*"):
+        if p.is_file():
+            p.unlink()
+
+
+def _quiet_bus(bus: Any, seconds: float) -> None:
+    """Refuse to start a run on a bus that already carries frames (a second test cell)."""
+    end = time.monotonic() + seconds
+    seen: dict[int, int] = {}
+    while True:
+        left = end - time.monotonic()
+        if left <= 0:
+            break
+        m = bus.recv(timeout=left)
+        if m is not None and not m.is_error_frame:
+            seen[m.arbitration_id] = seen.get(m.arbitration_id, 0) + 1
+    if seen:
+        ids = ", ".join(f"0x{i:03X}" for i in sorted(seen)[:6])
+        raise UserError(
+            f"the bus already carries traffic ({sum(seen.values())} frames in {seconds:g} s, IDs {ids}): "
+            "another test cell or node is on it; pick another channel or port", 1,
+        )
+
+
 def run_scenario(
     scenario_name: str,
     out_dir: str | Path,
@@ -120,11 +264,30 @@ def run_scenario(
     progress: TextIO | None = None,
     startup_timeout: float = 120.0,
     rt_args: tuple[list[str], list[str]] = ([], []),
+    expect_faults: tuple[str, ...] = (),
+    max_late: int = 0,
 ) -> RunResult:
-    """``rt_args``: extra real-time flags for (abs-node, plant-node), e.g. SCHED_FIFO."""
+    """``rt_args``: extra real-time flags for (abs-node, plant-node), e.g. SCHED_FIFO;
+    ``expect_faults``: controller faults accepted besides the scenario's; ``max_late``:
+    late cycles (and plant cycles without a command) a real-time run may have."""
     scenario, spath, plant_raw, abs_raw = resolved_configs(scenario_name, plant_config, abs_config, law)
-    out = Path(out_dir)
-    out.mkdir(parents=True, exist_ok=True)
+    plant_contract = load_contract(cfgmod.build(PlantConfig, plant_raw, "plant").dbc)
+    check_fault_codes(expect_faults, plant_contract)
+    interface, channel, kwargs, why = bus_for_run(bus or BusSpec())
+    out = output_dir(out_dir)
+    lock = OutputLock(out)
+    try:
+        clear_outputs(out)
+        return _run(scenario, spath, plant_raw, abs_raw, out, realtime, (interface, channel, kwargs, why), log_name,
+                    progress, startup_timeout, rt_args, plant_contract,
+                    verdict.Expectations.of(scenario, plant_contract, realtime, expect_faults, max_late))
+    finally:
+        lock.release()
+
+
+def _run(scenario, spath, plant_raw, abs_raw, out, realtime, resolved, log_name, progress, startup_timeout,  # noqa: ANN001, PLR0913
+         rt_args, contract, expect) -> RunResult:
+    interface, channel, kwargs, why = resolved
     lockstep = not realtime
     abs_raw["clock"] = "sim" if lockstep else "wall"
     (out / "plant.yaml").write_text(yaml.safe_dump(plant_raw, sort_keys=False), encoding="utf-8")
@@ -133,32 +296,40 @@ def run_scenario(
     scen_raw.pop("plant", None)
     scen_raw.pop("controller", None)
     (out / "scenario.yaml").write_text(yaml.safe_dump(scen_raw, sort_keys=False), encoding="utf-8")
-    interface, channel, kwargs, why = bus_for_run(bus or BusSpec())
     busargs = _bus_args(interface, channel, kwargs)
-    contract = load_contract()
     log_path = out / log_name
     ready = out / ".abs_ready"
-    ready.unlink(missing_ok=True)
+    summaries = {"ABS": out / "abs_node.summary.json", "PLANT": out / "plant_node.summary.json"}
     env = dict(os.environ, PYTHONUNBUFFERED="1")
     t_start = time.monotonic()
-    previous = signal.signal(signal.SIGTERM, _sigterm_as_interrupt)  # SIGTERM also closes the log
+    previous = sigterm_as_interrupt()  # SIGTERM also stops the nodes and closes the log
     abs_err = open(out / "abs_node.stderr", "w", encoding="utf-8")
     plant_err = open(out / "plant_node.stderr", "w", encoding="utf-8")
-    abs_proc = subprocess.Popen(
-        [sys.executable, "-m", "abs_node.cli", "run", "--config", str(out / "abs_node.yaml"), "--ready-file", str(ready)]
-        + busargs
-        + (rt_args[0] if realtime else []),
-        stdout=subprocess.DEVNULL,
-        stderr=abs_err,
-        env=env,
-        preexec_fn=_die_with_parent,
-    )
+    abs_proc: subprocess.Popen | None = None
     plant_proc: subprocess.Popen | None = None
     failure = ""
-    recorder: Recorder | None = None
-    notifier = None
+    plant_rc = abs_rc = -1
+    recorder: BusRecorder | None = None
     rec_bus = None
+
+    def show(end: str = "") -> None:
+        if progress is None or recorder is None:
+            return
+        pg = recorder.progress
+        progress.write(f"\r  t = {pg.sim_time:6.3f} s   v = {pg.speed:6.2f} m/s   ABS {pg.abs_state:<8} {pg.frames:7d} frames{end}")
+        progress.flush()
+
     try:
+        rec_bus, _ = open_bus(BusSpec(interface, channel, None, kwargs))
+        _quiet_bus(rec_bus, QUIET_CHECK_S)
+        recorder = BusRecorder(rec_bus, interface, Recorder(log_path, contract, lockstep))
+        abs_proc = subprocess.Popen(
+            [sys.executable, "-m", "abs_node.cli", "run", "--config", str(out / "abs_node.yaml"), "--ready-file", str(ready),
+             "--summary", str(summaries["ABS"])]
+            + busargs
+            + (rt_args[0] if realtime else []),
+            stdout=subprocess.DEVNULL, stderr=abs_err, env=env, preexec_fn=_die_with_parent,
+        )
         deadline = time.monotonic() + startup_timeout
         while not ready.exists():
             if abs_proc.poll() is not None:
@@ -166,12 +337,9 @@ def run_scenario(
             if time.monotonic() > deadline:
                 raise UserError(f"abs-node not ready after {startup_timeout:.0f} s", 1)
             time.sleep(0.02)
-        rec_bus, _ = open_bus(BusSpec(interface, channel, None, kwargs))
-        recorder = Recorder(log_path, contract, lockstep)
-        notifier = can.Notifier(rec_bus, [recorder], timeout=0.05)
         plant_cmd = [
-            sys.executable, "-m", "plant_node.cli", "run",
-            "--config", str(out / "plant.yaml"), "--scenario", str(out / "scenario.yaml"),
+            sys.executable, "-m", "plant_node.cli", "run", str(out / "scenario.yaml"),
+            "--config", str(out / "plant.yaml"), "--summary", str(summaries["PLANT"]),
             "--realtime" if realtime else "--lockstep",
         ] + busargs + (rt_args[1] if realtime else [])
         plant_proc = subprocess.Popen(plant_cmd, stdout=subprocess.DEVNULL, stderr=plant_err, env=env, preexec_fn=_die_with_parent)
@@ -188,10 +356,8 @@ def run_scenario(
             if time.monotonic() > limit:
                 _terminate(plant_proc)
                 raise UserError("the run did not finish in time", 1)
-            if progress is not None and time.monotonic() - last > 0.25:
-                pg = recorder.progress
-                progress.write(f"\r  t = {pg.sim_time:6.3f} s   v = {pg.speed:6.2f} m/s   ABS {pg.abs_state:<8} {pg.frames:7d} frames")
-                progress.flush()
+            if time.monotonic() - last > 0.25:
+                show()
                 last = time.monotonic()
         plant_rc = plant_proc.wait()
         if plant_rc != 0 and not failure:
@@ -199,30 +365,58 @@ def run_scenario(
         abs_rc = _terminate(abs_proc)
         if abs_rc != 0 and not failure:
             failure = f"abs-node exited ({abs_rc}): {_tail(out / 'abs_node.stderr')}"
-        time.sleep(0.2)  # let the controller's last (passive) frame reach the recorder
-        if progress is not None:
-            pg = recorder.progress
-            progress.write(f"\r  t = {pg.sim_time:6.3f} s   v = {pg.speed:6.2f} m/s   ABS {pg.abs_state:<8} {pg.frames:7d} frames\n")
+        recorder.finish()
+        show("\n")
     finally:
-        if plant_proc is not None and plant_proc.poll() is None:
-            _terminate(plant_proc)
-        if abs_proc.poll() is None:
-            _terminate(abs_proc)
-        if notifier is not None:
-            notifier.stop()
+        for proc in (plant_proc, abs_proc):
+            if proc is not None and proc.poll() is None:
+                _terminate(proc)
         if recorder is not None:
-            recorder.stop()
+            try:
+                recorder.finish(quiet_s=0.0)  # no-op once finished; after an error: close the file
+            except UserError:
+                pass
         if rec_bus is not None:
             rec_bus.shutdown()
         abs_err.close()
         plant_err.close()
         ready.unlink(missing_ok=True)
         signal.signal(signal.SIGTERM, previous)
-    return RunResult(out, log_path, plant_rc, abs_rc, time.monotonic() - t_start, why, lockstep, failure)
+    res = RunResult(out, log_path, plant_rc, abs_rc, time.monotonic() - t_start, why, lockstep, failure)
+    if failure:
+        return res
+    # ---- the log is the record: is it complete and does it show a valid run?
+    sent = {who: (verdict.read_summary(p) or {}).get("sent") for who, p in summaries.items()}
+    plant_summary = verdict.read_summary(summaries["PLANT"])
+    res.data, res.problems = check_log(log_path, contract, expect, scenario.period_ms,
+                                       {k: v for k, v in sent.items() if v is not None}, plant_summary)
+    if recorder is not None and recorder.receive_errors:
+        res.problems.insert(0, f"the recorder's socket failed {recorder.receive_errors} times")
+    if res.problems:
+        res.failure = "; ".join(res.problems)
+    return res
 
 
-def _sigterm_as_interrupt(signum: int, frame: Any) -> None:  # noqa: ARG001
-    raise KeyboardInterrupt
+def check_log(
+    log_path: Path,
+    contract: Contract,
+    expect: verdict.Expectations,
+    period_ms: float,
+    sent: dict[str, dict[str, int]] | None = None,
+    plant_summary: dict[str, Any] | None = None,
+) -> tuple[LogData | None, list[str]]:
+    """Read the run's log once: its decoded series and the verdict's problems."""
+    tracker = verdict.CounterTrack(contract)
+    data = LogData(str(log_path))
+    try:
+        read_messages(verdict.track(iter_log(log_path, data.stats), tracker, period_ms), str(log_path), contract, True, data)
+    except UserError as exc:
+        return None, [str(exc)]
+    problems = []
+    if data.stats.read_error or data.stats.corrupt_lines:
+        problems.append(f"the log cannot be read whole: {data.stats.read_error or f'{data.stats.corrupt_lines} corrupt lines'}")
+    problems += verdict.check(data, tracker, contract, expect, sent, plant_summary)
+    return data, problems
 
 
 def _tail(path: Path, n: int = 3) -> str:
@@ -231,3 +425,6 @@ def _tail(path: Path, n: int = 3) -> str:
     except OSError:
         return ""
     return " | ".join(lines[-n:])
+
+
+__all__ = ["LogStats", "RunResult", "check_log", "resolved_configs", "run_scenario"]

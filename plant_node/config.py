@@ -158,6 +158,11 @@ class PedalConfig:
     respin_s: float = field(5.0, gt=0, le=60, doc="time the dynamometer takes to bring the drum back up to speed")
 
     def __post_init__(self) -> None:
+        if self.release_at_s is not None and self.release_at_s < self.apply_at_s + self.ramp_s:
+            raise ValueError(
+                f"release_at_s: {self.release_at_s:g} s comes before the pedal is fully applied "
+                f"(apply_at_s + ramp_s = {self.apply_at_s + self.ramp_s:g} s)"
+            )
         if self.repeat_s is not None:
             if self.release_at_s is None:
                 raise ValueError("repeat_s needs release_at_s (each stop ends with a release)")
@@ -257,6 +262,7 @@ class Scenario:
     surface_changes: tuple[SurfaceChange, ...] = ()
     drive: tuple[DriveTorque, ...] = ()
     faults: tuple[FaultConfig, ...] = ()
+    expect_faults: tuple[str, ...] = field((), doc="controller fault codes (ABS_STATUS.FaultCode) this scenario provokes; a run that latches any other fails")
     plant: dict[str, Any] = field(default_factory=dict, doc="overrides of the plant config")
     controller: dict[str, Any] = field(default_factory=dict, doc="overrides of the controller config")
 

@@ -20,6 +20,7 @@ from __future__ import annotations
 import logging
 import threading
 import time
+from collections import Counter
 from dataclasses import dataclass, field
 from typing import Callable
 
@@ -40,6 +41,25 @@ log = logging.getLogger(__name__)
 
 TX = ("PLANT_INFO", "PLANT_STATE", "PLANT_TRUTH", "BRAKE_STATUS", "VEHICLE_MOTION", "WHEEL_SPEEDS", "SIM_TIME")
 SENSOR_FRAMES = ("BRAKE_STATUS", "VEHICLE_MOTION", "WHEEL_SPEEDS")
+# what the plant fills in and reads (checked against a DBC when it loads)
+WRITES = {
+    "WHEEL_SPEEDS": ("WheelQual_F", "WheelQual_R", "WheelSpeed_F", "WheelSpeed_R"),
+    "VEHICLE_MOTION": ("AccelQual", "DrumQual", "AccelX", "DrumSpeed"),
+    "BRAKE_STATUS": ("PedalSwitch", "MasterCylPressure", "CaliperPressure_F", "CaliperPressure_R"),
+    "PLANT_TRUTH": ("Phase", "VehSpeedTrue", "SlipTrue_F", "SlipTrue_R", "ValveFailsafe_F", "ValveFailsafe_R", "LostCommands"),
+    "PLANT_STATE": ("SimTime", "Distance"),
+    "PLANT_INFO": ("IdealValid", "WindowValid", "BrakeStartSpeed", "IdealStopDist", "IdealWindowDist"),
+    "SIM_TIME": ("SimTimeUs",),
+}
+READS = {
+    "VALVE_CMD": ("Mode_F", "Mode_R", "ApplyDuty_F", "ApplyDuty_R", "ReleaseDuty_F", "ReleaseDuty_R"),
+    "VALVE_CMD_AUTH": ("FreshnessLow", "Mac"),
+}
+
+
+def require_contract(contract: Contract) -> None:
+    """A one-line error unless ``contract`` (a DBC) holds what the plant sends and reads."""
+    contract.require("plant-node", READS, WRITES)
 
 
 @dataclass
@@ -54,6 +74,7 @@ class PlantStats:
     send_errors: int = 0
     receive_errors: int = 0
     extra: dict[str, int] = field(default_factory=dict)
+    sent_by_id: Counter = field(default_factory=Counter)  # data frames put on the bus, per arbitration ID
 
 
 class PlantNode:
@@ -64,6 +85,7 @@ class PlantNode:
         self.scenario = scenario
         self.lockstep = lockstep
         self.contract = contract or load_contract(plant.dbc)
+        require_contract(self.contract)
         self.e2e = Profile2(plant.wire.e2e_backend)
         self.cell = TestCell(plant, scenario)
         self.oracle = OracleTracker(plant, scenario, steps_per_call=400)
@@ -78,6 +100,7 @@ class PlantNode:
             cyc["VALVE_CMD_AUTH"] = cyc["VALVE_CMD"]
             self.auth_id = self.contract.message("VALVE_CMD_AUTH").frame_id
         self._pending: tuple[bytes, dict] | None = None  # a command waiting for its authenticator
+        self.answered = False  # the controller's answer to this cycle came (applied, or failed authentication)
         self.parser = Parser(
             self.contract,
             rx,
@@ -100,6 +123,7 @@ class PlantNode:
 
     def cycle_frames(self) -> list[can.Message]:
         """Frames of the current cycle, in send order, with the scenario's wire faults applied."""
+        self.answered = False
         cell = self.cell
         t = cell.cycle_time
         self.oracle.update(t, float(cell.S[core.V]), float(cell.S[core.X]), cell.pedal_applied())
@@ -162,6 +186,7 @@ class PlantNode:
             self._pending = (bytes(msg.data), dict(self.parser.values("VALVE_CMD")))
             return False
         self.stats.commands += 1
+        self.answered = True
         self.cell.set_command(ValveCommand.from_signals(self.parser.values("VALVE_CMD")))
         return True
 
@@ -176,6 +201,7 @@ class PlantNode:
             return False
         v = self.parser.values("VALVE_CMD_AUTH")
         tag = int(v["Mac"]).to_bytes(4, "little")
+        self.answered = True  # an intact command and authenticator: the controller has answered
         if not self.auth.verify(pending[0], int(v["FreshnessLow"]), tag):
             self.stats.rejected_commands += 1
             self._count("authentication_failures")
@@ -212,9 +238,18 @@ def _send(bus: can.BusABC, node: PlantNode, frames: list[can.Message]) -> None:
         try:
             bus.send(m, timeout=0.05)
             node.stats.frames_sent += 1
+            if not m.is_error_frame:
+                node.stats.sent_by_id[m.arbitration_id] += 1
         except can.CanError as exc:  # a full queue or a bus error: counted, the loop goes on
             node.stats.send_errors += 1
             log.debug("send failed: %s", exc)
+
+
+class NoController(RuntimeError):
+    """Lock-step: no controller answered the first cycles."""
+
+
+NO_CONTROLLER_CYCLES = 3  # lock-step: cycles without any answer, before the first one, that end the run
 
 
 def run_lockstep(
@@ -223,14 +258,19 @@ def run_lockstep(
     stop: threading.Event,
     progress: Callable[[PlantNode], None] | None = None,
 ) -> PlantStats:
+    """Send a cycle, wait (at most ``lockstep_wait_ms``) for the controller's answer: its
+    VALVE_CMD (and with authentication its VALVE_CMD_AUTH), applied ``command_latency_ms``
+    into the cycle; then advance one period. An answer that fails its checks is a lost
+    command; a bad frame from anyone else does not end the wait. Raises ``NoController``
+    when not one answer came in the first ``NO_CONTROLLER_CYCLES`` cycles."""
     wait_s = node.plant.timing.lockstep_wait_ms / 1000.0
     latency = node.plant.timing.command_latency_ms / 1000.0
+    unanswered = 0
     while not stop.is_set():
         frames = node.cycle_frames()
         _send(bus, node, frames)
         deadline = time.monotonic() + wait_s
-        got = False
-        while not got and not stop.is_set():
+        while not node.answered and not stop.is_set():
             remaining = deadline - time.monotonic()
             if remaining <= 0:
                 break
@@ -239,9 +279,17 @@ def run_lockstep(
                 continue
             if msg.arbitration_id == node.cmd_id:
                 node.cell.advance(latency)
-                got = node.command_received(msg, int(round(node.cell.cycle_time * 1e9)))
-            else:
-                node.command_received(msg, int(round(node.cell.cycle_time * 1e9)))
+            node.command_received(msg, int(round(node.cell.cycle_time * 1e9)))
+        if not node.answered and not stop.is_set() and node.stats.commands == 0 and not node.stats.rejected_commands:
+            unanswered += 1
+            if unanswered == 1:
+                log.warning("lock-step: no VALVE_CMD within %.1f s; waiting for a controller (abs-node run --clock sim) on this bus", wait_s)
+            if unanswered >= NO_CONTROLLER_CYCLES:
+                raise NoController(
+                    f"no controller on the bus: not one VALVE_CMD in {unanswered} lock-step cycles "
+                    f"({unanswered * wait_s:.0f} s); start abs-node with --clock sim on the same bus first, "
+                    "or run the plant with --realtime"
+                )
         if progress:
             progress(node)
         if node.finished():

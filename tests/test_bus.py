@@ -73,7 +73,7 @@ def test_receive_buffer_flag_config_and_bounds(caplog):
     # not a SocketCAN bus: one warning, the bus still opens
     bus, why = open_bus(BusSpec("virtual", "rb", receive_buffer=65536))
     bus.shutdown()
-    assert "receive buffer" not in why and "only SocketCAN buses take one" in caplog.text
+    assert "receive buffer" not in why and "only SocketCAN and udp_multicast buses take one" in caplog.text
     # the socket option itself, on a real (UDP) socket standing in for the CAN_RAW one,
     # which this kernel lacks; the vcan test checks it on SocketCAN
     with socket.socket(socket.AF_INET, socket.SOCK_DGRAM) as s:

@@ -108,7 +108,7 @@ def test_restart_resynchronises_and_recovers_by_the_latched_rule(bus_off_run):
     # latched: FAULT through the stop, READY once at standstill, pedal released (7.5 s) and recovery_s (1 s) passed
     m = (st.t > 2.31) & (st.t < 8.45)
     assert (st.get("State")[m] == FAULT).all()
-    assert st.get("State")[-1] == READY and st.get("FaultCode")[-1] == 0
+    assert st.get("State")[-2] == READY and st.get("FaultCode")[-1] == 0  # (the last: SHUTDOWN, the goodbye)
 
 
 def test_bus_off_over_udp_multicast_equals_the_inprocess_run(bus_off_run, tmp_path, udp_port):
@@ -285,7 +285,7 @@ def errsim_against_running_loop(tmp_path, bus_args, spec, contract, realtime=Tru
         _watch(bus, "restart", lambda m: m.arbitration_id == dg_id and dec(m)["BusState"] == "ERROR_ACTIVE", 5)
         mon = run_py(["-m", "abs_node.cli", "monitor", "--once", "--duration", "60", *bus_args], timeout=120)
         assert "state FAULT" in mon.stdout and "fault BUS_OFF" in mon.stdout, mon.stdout
-        run.terminate()  # the runner closes the log and exits 130
+        run.terminate()  # the runner closes the log and exits 143 (SIGTERM)
         run.wait(timeout=300)
         e = run_err.read_text(errors="replace")
     except (AssertionError, pytest.fail.Exception) as exc:
@@ -294,7 +294,7 @@ def errsim_against_running_loop(tmp_path, bus_args, spec, contract, realtime=Tru
         if run.poll() is None:
             run.kill()
         bus.shutdown()
-    assert run.returncode == 130, e[-2000:]
+    assert run.returncode == 143 and "error: terminated (SIGTERM)" in e, e[-2000:]
     d = read_log(out / "run.log")
     errs = [m for m in iter_log(out / "run.log") if m.is_error_frame]
     assert [m.arbitration_id for m in errs] == [0x204, 0x040, 0x100]  # passive with its count, bus-off, restarted

@@ -45,7 +45,12 @@ def test_flood_on_udp_multicast_keeps_deadlines_or_fails_safe_and_recovers(tmp_p
     assert fl.returncode == 0, fl.stderr
     flooded = int(fl.stdout.split()[0])
     o, e = run.communicate(timeout=120)
-    assert run.returncode == 0, e[-2000:]
+    # the run judges itself: a flood that made the controller fault or miss deadlines makes
+    # it an invalid run (exit 1, one line naming what happened), never an incomplete log
+    assert run.returncode in (0, 1), e[-2000:]
+    assert "incomplete log" not in e and "Traceback" not in e, e[-2000:]
+    if run.returncode == 1:
+        assert "error: " in e and ("fault" in e or "late" in e or "command" in e), e[-2000:]
     d = read_log(out / "run.log")
     s = d["ABS_STATUS"]
     state = s.get("State")

@@ -114,7 +114,7 @@ def sedan_log(src, dst):
 def test_foreign_dbc_through_a_signal_map(lockstep_run, tmp_path):
     log, _ = lockstep_run
     foreign = sedan_log(log, tmp_path / "sedan.log")
-    p = replay_cli(foreign, "--map", DATA / "sedan_map.yaml", "--config", DATA / "sedan_abs.yaml", "--out", tmp_path / "out")
+    p = replay_cli(foreign, "--map", DATA / "sedan_map.yaml", "--config", DATA / "sedan_abs.yaml", "--out", tmp_path / "out", "--no-compare")
     assert p.returncode == 0, p.stderr + p.stdout
     assert "no logged commands to compare" in p.stdout and "wall clock" in p.stdout
     st = {}

@@ -234,7 +234,8 @@ def test_foreign_sender_of_the_command_id_is_a_fault_on_a_bus(tmp_path, udp_port
     assert sp.returncode == 0, se
     sent = int(so.split()[0])
     o, e = run.communicate(timeout=120)
-    assert run.returncode == 0, e[-2000:]
+    # the run fails and says why: its controller latched a fault the scenario does not expect
+    assert run.returncode == 1 and "FOREIGN_SENDER" in e and "incomplete log" not in e, e[-2000:]
     from abs_testcell.logdata import read_log
 
     d = read_log(out / "run.log")

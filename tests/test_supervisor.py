@@ -115,6 +115,7 @@ def test_recovery_after_fault_needs_standstill_and_pedal_release(tmp_path):
     state = st.get("State")
     t = st.t
     assert (state[(t > 2.4) & (t < 8.5)] == 3).all()  # latched through the stop and until recovery_s after release
-    assert state[-1] == 1  # READY once at standstill with the pedal released for recovery_s (1 s)
+    assert state[-2] == 1  # READY once at standstill with the pedal released for recovery_s (1 s)
+    assert state[-1] == 4  # then SHUTDOWN: the node's goodbye as it is stopped
     m = report.compute(data)
     assert m["run"]["stopped"]

@@ -6,16 +6,18 @@ import argparse
 import sys
 import time
 
+from abs_common.cli import subcommand
 from abs_common.bus import add_bus_arguments, open_bus, spec_from_args
 from abs_common.cli import stop_on_signals
 from abs_common.dbc import load_contract
+from abs_common.errors import UserError
 from abs_common.wire import OK, Parser
 
 WATCH = ("ABS_STATUS", "ABS_DIAG", "ABS_TIMING", "VALVE_CMD")
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("monitor", help="show the controller's live state from its frames")
+    p = subcommand(sub, "monitor", help="show the controller's live state from its frames")
     p.add_argument("--interval", type=float, default=0.2, help="refresh period, s")
     p.add_argument("--once", action="store_true", help="print one snapshot once every frame kind was seen, then exit")
     p.add_argument("--duration", type=float, help="stop after this many seconds (with --once: give up after it, default 10)")
@@ -55,6 +57,10 @@ def _fmt(c, p: Parser, rate: dict[str, float]) -> list[str]:  # noqa: ANN001
 
 
 def _do(args: argparse.Namespace) -> int:
+    if not 0.01 <= args.interval <= 3600:
+        raise UserError(f"--interval {args.interval:g}: expected 0.01 to 3600 s")
+    if args.duration is not None and not args.duration > 0:
+        raise UserError(f"--duration {args.duration:g}: expected a time > 0 s")
     c = load_contract()
     par = Parser(c, WATCH, timeout_cycles=20)
     stop = stop_on_signals()

@@ -12,8 +12,9 @@ from typing import Any
 
 import can
 
+from abs_common.cli import subcommand
 from abs_common.bus import BusSpec, add_bus_arguments, open_bus, spec_from_args
-from abs_common.cli import stop_on_signals
+from abs_common.cli import output_dir, stop_on_signals
 from abs_common.dbc import load_contract
 from abs_common.errors import UserError
 
@@ -22,13 +23,15 @@ from ..replay import load_map, merged_log, replay
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("replay", help="re-run the controller on logs (or --to-bus: play a log onto a bus)")
+    p = subcommand(sub, "replay", help="re-run the controller on logs (or --to-bus: play a log onto a bus)")
     p.add_argument("logs", nargs="+", metavar="LOG", help="log files in any format python-can reads (.asc .blf .log .trc .csv .mf4, .gz)")
     p.add_argument("--config", help="controller YAML (for a bit-exact replay: the run's abs_node.yaml)")
     p.add_argument("--out", help="output directory (replay.json, report.json, report.png, decoded/*.csv)")
     p.add_argument("--map", help="signal map YAML for logs that follow another DBC")
-    p.add_argument("--tolerance", type=float, default=1.0, help="largest duty difference (percent) that still agrees (default 1)")
+    p.add_argument("--tolerance", type=_tolerance, default=1.0, help="largest duty difference (percent) that still agrees (default 1)")
     p.add_argument("--bit-exact", action="store_true", help="agree only if every recomputed command equals the logged one byte for byte")
+    p.add_argument("--no-compare", action="store_true", help="recompute only (logs without the controller's commands, e.g. a car's): "
+                   "no comparison; the replay still fails if it ran no control step")
     p.add_argument("--no-report", action="store_true", help="skip report.json, report.png and the CSV files")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     g = p.add_argument_group("--to-bus (python-can player semantics)")
@@ -42,19 +45,51 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_do)
 
 
+def _tolerance(text: str) -> float:
+    try:
+        v = float(text)
+    except ValueError:
+        raise argparse.ArgumentTypeError(f"expected a percentage, got {text!r}") from None
+    if not (v >= 0 and v < float("inf")):
+        raise argparse.ArgumentTypeError(f"expected a percentage >= 0, got {text}")
+    return v
+
+
+def _out_dirs(out: str | None, logs: list[str]) -> list[Path | None]:
+    """One output directory per log: ``--out`` itself for one log; for several, a
+    subdirectory named after each log, made unique (``a/run.log b/run.log`` -> ``a-run``,
+    ``b-run``), so no replay overwrites another's."""
+    if not out:
+        return [None] * len(logs)
+    base = output_dir(out)
+    if len(logs) == 1:
+        return [base]
+    paths = [Path(x) for x in logs]
+    names = [p.name.split(".")[0] for p in paths]
+    if len(set(names)) < len(names):
+        names = [f"{p.resolve().parent.name}-{n}" for p, n in zip(paths, names)]
+    seen: dict[str, int] = {}
+    unique = []
+    for n in names:
+        k = seen.get(n, 0)
+        seen[n] = k + 1
+        unique.append(n if k == 0 else f"{n}-{k + 1}")
+    return [base / n for n in unique]
+
+
 def _do(args: argparse.Namespace) -> int:
     if args.to_bus:
         return _to_bus(args)
-    contract = load_contract()
     cfg = load_abs(args.config)
+    contract = load_contract(cfg.dbc)  # the config's DBC, as the live node would load it
     smap = load_map(args.map, contract)
     if smap is not None and smap.cfg.period_ms != cfg.period_ms:  # the foreign trigger frame sets the period
         from abs_common import config as cfgmod
 
         cfg = cfgmod.build(type(cfg), {**cfgmod.to_dict(cfg), "period_ms": smap.cfg.period_ms}, f"{args.map}: period_ms")
     worst = 0
-    for path in args.logs:
-        worst = max(worst, _replay_one(Path(path), args, cfg, contract, smap))
+    for path, out in zip(args.logs, _out_dirs(args.out, args.logs)):
+        worst = max(worst, _replay_one(Path(path), out, args, cfg, contract, smap))
     return worst
 
 
@@ -79,14 +114,14 @@ class _Progress:
             sys.stderr.write("\n")
 
 
-def _replay_one(path: Path, args: argparse.Namespace, cfg, contract, smap) -> int:  # noqa: ANN001
+def _replay_one(path: Path, out: Path | None, args: argparse.Namespace, cfg, contract, smap) -> int:  # noqa: ANN001
     from abs_testcell.logdata import LogSource, LogStats
 
     stats = LogStats()
     t0 = time.perf_counter()
     source = LogSource(path, stats)
     progress = _Progress(source, path, args.quiet)
-    res = replay(source, cfg, contract, smap, progress=progress, status_frames=not (args.no_report or not args.out))
+    res = replay(source, cfg, contract, smap, progress=progress, status_frames=not (args.no_report or out is None))
     wall = time.perf_counter() - t0
     progress.done()
     if res.frames == 0:
@@ -105,6 +140,7 @@ def _replay_one(path: Path, args: argparse.Namespace, cfg, contract, smap) -> in
         "watchdog_steps": res.watchdog_steps,
         "logged_commands": res.logged_commands,
         "recomputed_commands": res.recomputed_commands,
+        "goodbye_commands": res.goodbyes,
         "comparison": cmp,
         "damage": {
             "read_error": res.read_error or None,
@@ -118,16 +154,40 @@ def _replay_one(path: Path, args: argparse.Namespace, cfg, contract, smap) -> in
             "rejected_by_checks": res.rejected,
         },
     }
-    out = Path(args.out) / path.name.split(".")[0] if args.out and len(args.logs) > 1 else (Path(args.out) if args.out else None)
+    failure = _failure(res, cmp, args.no_compare)
+    summary["failure"] = failure
     if out is not None:
         out.mkdir(parents=True, exist_ok=True)
         (out / "replay.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
-        if not args.no_report:
+        if not args.no_report and not failure:
             _outputs(out, path, res, contract, smap)
     print(_line(summary, agree))
-    if cmp.get("compared", 0) == 0:
-        return 0 if smap is not None or res.logged_commands == 0 else 1
+    if failure:
+        print(f"error: {path}: {failure}", file=sys.stderr)
+        return 1
+    if args.no_compare:
+        return 0
     return 0 if agree else 1
+
+
+def _failure(res, cmp: dict, no_compare: bool) -> str:  # noqa: ANN001 - ReplayResult
+    """Why the replay measured too little to pass (empty when it did not)."""
+    if res.steps == 0:
+        return f"the controller ran no control step on the log's {res.frames} frames (no trigger frame it could use)"
+    if no_compare:
+        return ""
+    trigger_steps = res.steps - res.watchdog_steps
+    # a node stopped mid-cycle (its goodbye logged) never answered that cycle's trigger
+    expected = max(trigger_steps - res.goodbyes, res.logged_commands)
+    compared = cmp.get("compared", 0)
+    if compared < expected:
+        why = (
+            "the log holds no controller commands (a foreign log? --no-compare recomputes only)"
+            if res.logged_commands == 0
+            else f"the log holds {res.logged_commands} commands for {trigger_steps} trigger cycles"
+        )
+        return f"compared only {compared} of {expected} commands: {why}"
+    return ""
 
 
 def _line(s: dict, agree: bool | None) -> str:
@@ -176,12 +236,16 @@ def _to_bus(args: argparse.Namespace) -> int:
     from abs_testcell.logdata import LogStats, iter_log
 
     spec = spec_from_args(args)
+    if not args.gap >= 0:
+        raise UserError(f"--gap {args.gap}: expected a time >= 0 s")
+    if not args.skip > 0:
+        raise UserError(f"--skip {args.skip}: expected a time > 0 s")
     mapping = {}
     for item in args.channel_map:
-        if "=" not in item:
-            raise UserError(f"--channel-map {item!r}: expected LOG=BUS")
-        a, b = item.split("=", 1)
-        mapping[a] = b
+        a, eq, b = item.partition("=")
+        if not eq or not a.strip() or not b.strip():
+            raise UserError(f"--channel-map {item!r}: expected LOG=BUS, both non-empty")
+        mapping[a.strip()] = b.strip()
     buses: dict[str | None, can.BusABC] = {}
     stop = stop_on_signals()
     try:

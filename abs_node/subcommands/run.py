@@ -5,11 +5,10 @@ from __future__ import annotations
 import argparse
 import sys
 
-from abs_common.bus import add_bus_arguments, open_bus, spec_from_args
-from abs_common.cli import mark_ready, stop_on_signals
-from abs_common.config import ConfigError
-
 from abs_common import realtime
+from abs_common.bus import add_bus_arguments, open_bus, spec_from_args
+from abs_common.cli import add_realtime_arguments, mark_ready, realtime_overrides, stop_on_signals, subcommand, write_summary
+from abs_common.config import ConfigError
 from abs_common.sdnotify import Notifier
 
 from .. import loop
@@ -18,15 +17,14 @@ from ..node import AbsNode
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("run", help="run the controller on the bus")
-    p.add_argument("--config", help="controller YAML (default: configs/abs_node.yaml)")
+    p = subcommand(sub, "run", help="run the controller on the bus")
+    p.add_argument("--config", help="controller YAML (default: the shipped abs_node.yaml)")
     p.add_argument("--clock", choices=("wall", "sim"), help="override the config's clock")
     p.add_argument("--law", choices=LAWS, help="override the control law")
     p.add_argument("--ready-file", help="write this file once the bus is open")
-    p.add_argument("--sched-fifo", type=int, metavar="PRIO", help="run the loop with SCHED_FIFO at this priority")
-    p.add_argument("--cpu", type=int, help="pin the loop to this CPU")
-    p.add_argument("--lock-memory", action="store_true", help="lock the process memory (mlockall)")
+    p.add_argument("--summary", metavar="FILE", help="write the run's counters as JSON at exit (frames sent per message, faults, deadlines)")
     p.add_argument("--quiet", action="store_true", help="no summary line at the end")
+    add_realtime_arguments(p, default_priority=50)
     add_bus_arguments(p)
     p.set_defaults(func=_do)
 
@@ -37,13 +35,9 @@ def _do(args: argparse.Namespace) -> int:
         over["clock"] = args.clock
     if args.law:
         over.setdefault("controller", {})["law"] = args.law
-    rt = over.setdefault("realtime", {})
-    if args.sched_fifo is not None:
-        rt.update(sched_fifo=True, priority=args.sched_fifo)
-    if args.cpu is not None:
-        rt["cpu"] = args.cpu
-    if args.lock_memory:
-        rt["lock_memory"] = True
+    rt = realtime_overrides(args)
+    if rt:
+        over["realtime"] = rt
     cfg = load_abs(args.config, over, "command line")
     node = AbsNode(cfg)
     if cfg.clock == "sim" and cfg.trigger != "WHEEL_SPEEDS":
@@ -59,8 +53,29 @@ def _do(args: argparse.Namespace) -> int:
         sd.stopping()
     finally:
         bus.shutdown()
+    tm = node.timing
+    names = {m.frame_id: m.name for m in node.contract.messages.values()}
+    write_summary(args.summary, {
+        "node": "abs-node",
+        "law": cfg.controller.law,
+        "clock": cfg.clock,
+        "bus": why,
+        "cycles": st.cycles,
+        "watchdog_steps": st.watchdog_steps,
+        "state": node.sup.state,
+        "fault": node.sup.fault if node.sup.state == "FAULT" else None,
+        "faults_seen": dict(node.sup.faults_seen),
+        "late_cycles": tm.late_cycles,
+        "worst_lateness_us": tm.worst_lateness_us,
+        "max_cycle_us": tm.max_cycle_us,
+        "frames_rejected": node.parser.rejected(),
+        "foreign_frames": node.foreign_frames,
+        "send_errors": st.send_errors,
+        "receive_errors": st.receive_errors,
+        "sent": {names.get(i, hex(i)): n for i, n in sorted(st.sent_by_id.items())},
+        "realtime": rt_report.line(),
+    })
     if not args.quiet:
-        tm = node.timing
         print(
             f"abs-node: {cfg.controller.law} law, {cfg.clock} clock on {why}; {st.cycles} cycles "
             f"on trigger frames and {st.watchdog_steps} watchdog steps, state {node.sup.state}"

@@ -6,16 +6,17 @@ import argparse
 import sys
 from pathlib import Path
 
+from abs_common.cli import output_dir, subcommand
 from abs_common.bus import add_bus_arguments, spec_from_args
 from abs_common.errors import UserError
 from abs_node.config import LAWS
 
 from ..compare import DEFAULT_SCENARIOS, run_compare
-from ..runner import run_scenario
+from ..runner import resolved_configs, run_scenario
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("compare", help="run every control law over a scenario set")
+    p = subcommand(sub, "compare", help="run every control law over a scenario set")
     p.add_argument("--out", required=True, help="output directory (compare.md, compare.json, compare.png, one run per directory)")
     p.add_argument("--scenarios", nargs="+", default=list(DEFAULT_SCENARIOS), help="scenario names or files")
     p.add_argument("--laws", nargs="+", choices=LAWS, default=list(LAWS))
@@ -26,6 +27,9 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
 
 def _do(args: argparse.Namespace) -> int:
     spec = spec_from_args(args)
+    output_dir(args.out)
+    for sc in args.scenarios:
+        resolved_configs(sc, None, None, None)  # every scenario valid before the first run
 
     def on_bus(sc: str, out: Path, law: str) -> Path:
         res = run_scenario(sc, out, bus=spec, law=law)

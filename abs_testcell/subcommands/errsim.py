@@ -13,13 +13,15 @@ from __future__ import annotations
 import argparse
 import time
 
+from abs_common.cli import subcommand
 from abs_common.bus import add_bus_arguments, open_bus, spec_from_args
 from abs_common.errframes import CONDITIONS, ConditionError, error_frame
 from abs_common.errors import UserError
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser(
+    p = subcommand(
+        sub,
         "errsim",
         help="send SocketCAN error frames (canerrsim's conditions: BusOff, Restarted, TxPassive...)",
         description=__doc__,
@@ -33,13 +35,17 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
 
 
 def _do(args: argparse.Namespace) -> int:
+    if args.repeat < 1:
+        raise UserError(f"--repeat {args.repeat}: expected 1 or more")
+    if not 0 <= args.gap <= 3600:
+        raise UserError(f"--gap {args.gap:g}: expected 0 to 3600 s")
     try:
         msg = error_frame(args.conditions)
     except ConditionError as exc:
         raise UserError(str(exc)) from None
     bus, _ = open_bus(spec_from_args(args))
     with bus:
-        for i in range(max(1, args.repeat)):
+        for i in range(args.repeat):
             if i:
                 time.sleep(args.gap)
             bus.send(msg)

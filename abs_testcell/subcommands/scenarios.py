@@ -4,12 +4,13 @@ from __future__ import annotations
 
 import argparse
 
+from abs_common.cli import subcommand
 from abs_common import config as cfgmod
 from plant_node.config import Scenario, scenarios_dir
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("scenarios", help="list the scenarios in configs/scenarios/")
+    p = subcommand(sub, "scenarios", help="list the scenarios in configs/scenarios/")
     p.set_defaults(func=_do)
 
 

@@ -13,3 +13,4 @@ faults:
   - {kind: bus_error, at_s: 2.15, conditions: [TxPassive, TxErrorCount=128]}
   - {kind: bus_error, at_s: 2.3, conditions: [BusOff]}
   - {kind: bus_error, at_s: 2.8, conditions: [Restarted]}
+expect_faults: [BUS_OFF]

@@ -5,52 +5,92 @@ from __future__ import annotations
 import argparse
 import sys
 
-from abs_common.bus import add_bus_arguments, open_bus, spec_from_args
 from abs_common import config as cfgmod
 from abs_common import realtime
-from abs_common.cli import mark_ready, stop_on_signals
+from abs_common.bus import add_bus_arguments, open_bus, spec_from_args
+from abs_common.cli import (
+    add_realtime_arguments,
+    mark_ready,
+    realtime_flags_given,
+    realtime_overrides,
+    stop_on_signals,
+    subcommand,
+    write_summary,
+)
+from abs_common.errors import UserError
 
 from ..config import load_plant, load_scenario
-from ..node import PlantNode, run_lockstep, run_realtime
+from ..node import NoController, PlantNode, run_lockstep, run_realtime
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("run", help="run a scenario on the bus")
-    p.add_argument("--config", help="plant YAML (default: configs/plant.yaml)")
-    p.add_argument("--scenario", required=True, help="scenario YAML, or its name in configs/scenarios/")
+    p = subcommand(sub, "run", help="run a scenario on the bus")
+    p.add_argument("scenario", nargs="?", help="scenario YAML, or its name among the shipped scenarios (as abs-testcell run)")
+    p.add_argument("--scenario", dest="scenario_opt", metavar="SCENARIO", help=argparse.SUPPRESS)  # the old spelling
+    p.add_argument("--config", help="plant YAML (default: the shipped plant.yaml)")
     mode = p.add_mutually_exclusive_group()
-    mode.add_argument("--lockstep", action="store_true", help="lock-step with the controller (default)")
+    mode.add_argument("--lockstep", action="store_true", help="lock-step with a controller run with --clock sim (default)")
     mode.add_argument("--realtime", action="store_true", help="pace on the wall clock")
     p.add_argument("--ready-file", help="write this file once the bus is open")
-    p.add_argument("--sched-fifo", type=int, metavar="PRIO", help="real time: SCHED_FIFO at this priority")
-    p.add_argument("--cpu", type=int, help="real time: pin the loop to this CPU")
+    p.add_argument("--summary", metavar="FILE", help="write the run's counters as JSON at exit (frames sent per message, commands, deadlines)")
     p.add_argument("--quiet", action="store_true", help="no summary line at the end")
+    add_realtime_arguments(p, default_priority=40, cpu_help="real time: pin the loop to this CPU")
     add_bus_arguments(p)
     p.set_defaults(func=_do)
 
 
 def _do(args: argparse.Namespace) -> int:
-    scenario, spath = load_scenario(args.scenario)
+    name = args.scenario or args.scenario_opt
+    if not name:
+        raise UserError("plant-node run: give a scenario (a YAML file or a shipped scenario's name)")
+    if args.scenario and args.scenario_opt:
+        raise UserError("plant-node run: give the scenario once (positional or --scenario)")
+    flags = realtime_flags_given(args)
+    if flags and not args.realtime:
+        raise UserError(f"{', '.join(flags)}: real-time options need --realtime (lock-step runs as fast as it can)")
+    scenario, spath = load_scenario(name)
     plant = load_plant(args.config, scenario, str(spath))
-    if args.sched_fifo is not None or args.cpu is not None:
-        rt = cfgmod.to_dict(plant.realtime)
-        if args.sched_fifo is not None:
-            rt.update(sched_fifo=True, priority=args.sched_fifo)
-        if args.cpu is not None:
-            rt["cpu"] = args.cpu
-        plant = cfgmod.build(type(plant), {**cfgmod.to_dict(plant), "realtime": rt}, "command line")
+    rt = realtime_overrides(args)
+    if rt:
+        merged = {**cfgmod.to_dict(plant.realtime), **rt}
+        plant = cfgmod.build(type(plant), {**cfgmod.to_dict(plant), "realtime": merged}, "command line")
     node = PlantNode(plant, scenario, lockstep=not args.realtime)
     stop = stop_on_signals()
     bus, why = open_bus(spec_from_args(args).merged(plant.bus.spec()), default_bitrate=node.contract.bitrate)
+    failure = ""
     try:
         rt_line = realtime.apply(plant.realtime).line() if args.realtime else "lock-step"
         mark_ready(args.ready_file, why)
         runner = run_realtime if args.realtime else run_lockstep
-        st = runner(bus, node, stop)
+        try:
+            st = runner(bus, node, stop)
+        except NoController as exc:
+            failure, st = str(exc), node.stats
     finally:
         bus.shutdown()
+    cell = node.cell
+    names = {m.frame_id: m.name for m in node.contract.messages.values()}
+    write_summary(args.summary, {
+        "node": "plant-node",
+        "mode": "real time" if args.realtime else "lock-step",
+        "bus": why,
+        "cycles": st.cycles,
+        "simulated_s": cell.cycle_time,
+        "stopped_at_s": cell.stopped_at,
+        "commands": st.commands,
+        "rejected_commands": st.rejected_commands,
+        "lost_commands": st.lost_commands,
+        "late_cycles": st.late_cycles,
+        "worst_lateness_us": st.worst_lateness_us,
+        "send_errors": st.send_errors,
+        "receive_errors": st.receive_errors,
+        "extra": dict(st.extra),
+        "sent": {names.get(i, hex(i)): n for i, n in sorted(st.sent_by_id.items())},
+        "failure": failure or None,
+    })
+    if failure:
+        raise UserError(failure, 1)
     if not args.quiet:
-        cell = node.cell
         print(
             f"plant-node: {'real time' if args.realtime else 'lock-step'} on {why}; "
             f"{st.cycles} cycles, {cell.cycle_time:.3f} s simulated, "

@@ -4,11 +4,13 @@ from __future__ import annotations
 
 import argparse
 
+from abs_common.cli import subcommand
+
 from ..tyre import PRESETS
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
-    p = sub.add_parser("surfaces", help="list the mu-slip surface presets")
+    p = subcommand(sub, "surfaces", help="list the mu-slip surface presets")
     p.set_defaults(func=_do)
 
 
