@@ -28,9 +28,13 @@ if [ ! -x .venv/bin/python ] || ! .venv/bin/python -c 'import pip' >/dev/null 2>
     "$PY" -m venv .venv
   fi
 fi
-# the deployment tests check the unit files with systemd-analyze (Debian: package systemd)
-if ! command -v systemd-analyze >/dev/null 2>&1 && command -v apt-get >/dev/null 2>&1; then
-  apt_install systemd || echo "setup: warning: could not install systemd (systemd-analyze); the unit-file tests will fail" >&2
+# the deployment tests check the unit files with systemd-analyze (Debian: package systemd);
+# the log tests read logs with can-utils' log2asc, as a user's tools would
+need=()
+command -v systemd-analyze >/dev/null 2>&1 || need+=(systemd)
+command -v log2asc >/dev/null 2>&1 || need+=(can-utils)
+if [ ${#need[@]} -gt 0 ] && command -v apt-get >/dev/null 2>&1; then
+  apt_install "${need[@]}" || echo "setup: warning: could not install ${need[*]}; the unit-file and log tests will fail" >&2
 fi
 .venv/bin/python -m pip install -q --disable-pip-version-check --upgrade pip
 .venv/bin/python -m pip install -q --disable-pip-version-check -e ".[test]"

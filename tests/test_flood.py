@@ -21,7 +21,7 @@ def test_flood_on_udp_multicast_keeps_deadlines_or_fails_safe_and_recovers(tmp_p
     scen = tmp_path / "flood.yaml"
     scen.write_text(
         "description: dry stop with a flood mid-stop; pedal released at 7.5 s\n"
-        "duration_s: 9.0\nend: duration\ninitial_speed_mps: 17.88\n"
+        "duration_s: 12.0\nend: duration\ninitial_speed_mps: 17.88\n"
         "pedal: {apply_at_s: 1.5, ramp_s: 0.05, release_at_s: 7.5}\n"
         "surfaces: {front: dry_drum, rear: dry_drum}\n"
     )
@@ -61,7 +61,9 @@ def test_flood_on_udp_multicast_keeps_deadlines_or_fails_safe_and_recovers(tmp_p
     assert flooded > 5000  # (several thousand frames a second from one Python process)
     if fault.any():  # failed safe: passive from the fault on, until it recovered
         t_f = s.t[np.argmax(fault)]
-        rec = np.nonzero(~fault & (s.t > t_f))[0]
+        # (room to recover: 1 s of good input after the release at 7.5 s, and a late plant
+        # cycle on a loaded machine restarts that second; the last state is SHUTDOWN)
+        rec = np.nonzero(~fault & (state != 4) & (s.t > t_f))[0]
         t_end = s.t[rec[0]] if len(rec) else np.inf
         during = (cmd.t > t_f + 0.011) & (cmd.t < t_end)
         assert ((cmd.get("Mode_F")[during] < 0.5) & (cmd.get("Mode_R")[during] < 0.5)).all()

@@ -220,7 +220,7 @@ def _outputs(out: Path, path: Path, res, contract, smap) -> None:  # noqa: ANN00
     if data.has("PLANT_TRUTH"):
         m = report.compute(data, contract)
         report.write_json(m, out / "report.json")
-        report.plot(data, out / "report.png", title=f"replay of {path.name}")
+        report.plot_or_note(data, out / "report.png", title=f"replay of {path.name}")
     dec = out / "decoded"
     dec.mkdir(exist_ok=True)
     for name, ser in data.series.items():
