@@ -23,6 +23,7 @@ from abs_common import config as cfgmod
 from abs_common.config import ConfigError
 from abs_common.dbc import Contract
 from abs_common.errors import UserError
+from abs_common.logs import LOCKSTEP_STEP_S
 from abs_common.wire import Codec, Encoder
 
 from .config import AbsConfig
@@ -233,11 +234,15 @@ def replay(
         yield from head
         yield from msgs
 
+    # recomputed frames follow their trigger as a lock-step log's do (10 us apart), in real
+    # time 1 us apart (the moment they would have been sent is not known)
+    gap = LOCKSTEP_STEP_S if sim_clock else 1e-6
+
     def run_step(now: int, t: float) -> None:
         out = node.step(now)
         res.steps += 1
         for i, f in enumerate(out):
-            res.out_frames.append((t + (i + 1) * 1e-6, f.arbitration_id, bytes(f.data)))
+            res.out_frames.append((round(t + (i + 1) * gap, 6), f.arbitration_id, bytes(f.data)))
             if f.arbitration_id == cmd.frame_id:
                 recomputed_q.append(f)
 

@@ -16,7 +16,7 @@ from abs_node.config import LAWS
 
 from . import report
 from .inproc import run_inproc
-from .logdata import read_log
+from abs_common.logs import read_log
 
 DEFAULT_SCENARIOS = (
     "dry_peak",

@@ -33,7 +33,7 @@ import numpy as np
 from abs_common.dbc import load_contract
 
 from .inproc import run_inproc
-from .logdata import read_log
+from abs_common.logs import read_log
 
 PERIOD_S = 0.005
 SCENARIO = "fig5_dry_slip010"

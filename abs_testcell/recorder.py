@@ -40,12 +40,12 @@ from abs_common.bus import set_receive_buffer
 from abs_common.dbc import Contract
 from abs_common.errors import UserError
 
-from .candump import CandumpWriter
-from .logdata import LOCKSTEP_EPOCH_S
+from abs_common.candump import CandumpWriter
+from abs_common.logs import LOCKSTEP_EPOCH_S
+from abs_common.logs import LOCKSTEP_STEP_S as STEP
 
 log = logging.getLogger(__name__)
 
-STEP = 1e-5  # 10 us between frames of one cycle in lock-step logs
 RECORDER_RCVBUF = 8 << 20  # bytes: about 10 000 frames wait in the kernel while the recorder is not scheduled
 QUIET_S = 0.25  # the bus is drained once no frame came for this long after the nodes ended
 

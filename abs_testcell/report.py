@@ -32,7 +32,7 @@ import numpy as np
 
 from abs_common.dbc import Contract, load_contract
 
-from .logdata import LogData
+from abs_common.logs import LogData
 
 WHEELS = ("front", "rear")
 SUFFIX = ("_F", "_R")

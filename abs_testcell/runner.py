@@ -39,7 +39,7 @@ from plant_node.config import PlantConfig, default_plant_path, load_scenario
 from plant_node.node import require_contract as plant_require
 
 from . import verdict
-from .logdata import LogData, LogStats, iter_log, read_messages
+from abs_common.logs import LogData, LogStats, iter_log, read_messages
 from .recorder import BusRecorder, Recorder
 
 log = logging.getLogger(__name__)
@@ -83,7 +83,7 @@ def resolved_configs(
     plant_raw = cfgmod.deep_merge(plant_file, scenario.plant)
     abs_raw = cfgmod.deep_merge(abs_file, scenario.controller)
     given = abs_raw.get("period_ms")
-    if given is not None and given != scenario.period_ms:
+    if given is not None and given != scenario.period_ms and (abs_path is not None or "period_ms" in scenario.controller):
         log.warning(
             "the scenario's period_ms %g overrides period_ms %g of the controller config (%s): both nodes run on the scenario's period",
             scenario.period_ms, given, ap if "period_ms" in abs_file else f"{spath}: controller",

@@ -33,7 +33,7 @@ import numpy as np
 
 from abs_common.dbc import Contract
 
-from .logdata import LogData
+from abs_common.logs import LogData
 
 WIRE_FAULTS = ("frames_stopped", "counter_frozen", "counter_jump")  # the faults that change counter sequences
 SENSORS = ("WHEEL_SPEEDS", "VEHICLE_MOTION", "BRAKE_STATUS")

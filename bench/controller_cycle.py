@@ -27,7 +27,7 @@ from abs_common.e2e import Profile2, available_backends  # noqa: E402
 from abs_node.config import load_abs  # noqa: E402
 from abs_node.node import AbsNode  # noqa: E402
 from abs_testcell.inproc import run_inproc  # noqa: E402
-from abs_testcell.logdata import iter_log  # noqa: E402
+from abs_common.logs import iter_log  # noqa: E402
 
 RX = {0x100, 0x110, 0x120}
 

@@ -24,7 +24,7 @@ from abs_common.dbc import load_contract  # noqa: E402
 from abs_node.config import load_abs  # noqa: E402
 from abs_node.replay import replay  # noqa: E402
 from abs_testcell.inproc import run_inproc  # noqa: E402
-from abs_testcell.logdata import iter_log  # noqa: E402
+from abs_common.logs import iter_log  # noqa: E402
 
 
 def long_log(src: Path, dst: Path, repeat: int) -> int:

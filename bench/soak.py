@@ -30,7 +30,7 @@ import can  # noqa: E402
 import numpy as np  # noqa: E402
 
 from abs_common.dbc import load_contract  # noqa: E402
-from abs_testcell.logdata import read_log  # noqa: E402
+from abs_common.logs import read_log  # noqa: E402
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -25,7 +25,7 @@ from abs_node import loop
 from abs_node.config import load_abs
 from abs_node.node import AbsNode
 from abs_testcell.inproc import run_inproc
-from abs_testcell.logdata import iter_log, read_log
+from abs_common.logs import iter_log, read_log
 
 from .conftest import ROOT, run_py
 

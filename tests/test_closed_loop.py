@@ -7,7 +7,7 @@ from __future__ import annotations
 
 import pytest
 
-from abs_testcell.logdata import read_log
+from abs_common.logs import read_log
 from abs_testcell.report import compute
 
 from .conftest import run_py

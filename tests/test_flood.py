@@ -11,7 +11,7 @@ import time
 import numpy as np
 
 from abs_common.bus import BusSpec, open_bus
-from abs_testcell.logdata import read_log
+from abs_common.logs import read_log
 
 from .conftest import ROOT
 

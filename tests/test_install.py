@@ -63,12 +63,14 @@ def test_controller_commands_work_without_numba_and_matplotlib(base_venv, tmp_pa
 
     run = run_inproc("fig5_dry_slip010", tmp_path / "run")
     bin_ = base_venv / "bin"
-    # replay, bit for bit, with its report (report.json; report.png needs the plots extra)
+    # replay, bit for bit, with its record; the test cell's report of it without plots
     p = _run([str(bin_ / "abs-node"), "replay", str(run.log_path), "--config", str(tmp_path / "run" / "abs_node.yaml"),
               "--bit-exact", "--out", str(tmp_path / "replay")], cwd=tmp_path)
     assert p.returncode == 0 and "AGREE: 954 commands" in p.stdout and "bit-exact yes" in p.stdout, p.stdout + p.stderr
+    r = _run([str(bin_ / "abs-testcell"), "report", str(tmp_path / "replay" / "replay.log")], cwd=tmp_path)
+    assert r.returncode == 0 and "efficiency 0.99" in r.stdout, r.stdout + r.stderr
     assert (tmp_path / "replay" / "report.json").exists()
-    assert "report.png not written: matplotlib is not installed" in p.stderr
+    assert "report.png not written: matplotlib is not installed" in r.stderr
     # run on a real bus, answered by the emulator (pure Python, no JIT) in lock-step, and watched by monitor
     bus = ["-i", "udp_multicast", "--bus-kwargs", f"port={udp_port}"]
     node = subprocess.Popen([str(bin_ / "abs-node"), "run", "--clock", "sim", "--summary", str(tmp_path / "node.json"), *bus],

@@ -12,7 +12,7 @@ from datetime import datetime, timezone
 import can
 import pytest
 
-from abs_testcell.logdata import LOCKSTEP_EPOCH_S, iter_log
+from abs_common.logs import LOCKSTEP_EPOCH_S, iter_log
 
 from .conftest import run_py
 

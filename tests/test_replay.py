@@ -56,10 +56,16 @@ def test_replay_each_format_bit_exact(lockstep_run, tmp_path, fmt):
     assert s["clock"] == "sim"
 
 
-def test_replay_writes_report_and_csv(lockstep_run, tmp_path):
+def test_replay_writes_its_record_and_csv(lockstep_run, tmp_path):
+    """replay.log is the replay's record (the input, the recomputed controller frames in
+    place of the logged ones): bit-exact here, so the log's bytes; the test cell reports it."""
     log, cfg = lockstep_run
     p = replay_cli(log, "--config", cfg, "--out", tmp_path)
     assert p.returncode == 0, p.stderr
+    # the node's goodbye (ABS_STATUS SHUTDOWN, the passive command) is no cycle's answer
+    assert (tmp_path / "replay.log").read_bytes() == b"".join(log.read_bytes().splitlines(keepends=True)[:-2])
+    r = run_py(["-m", "abs_testcell.cli", "report", str(tmp_path / "replay.log"), "--out", str(tmp_path)])
+    assert r.returncode == 0, r.stderr
     rep = json.loads((tmp_path / "report.json").read_text())
     assert rep["run"]["efficiency"] > 0.97
     assert (tmp_path / "report.png").stat().st_size > 10_000

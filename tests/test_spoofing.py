@@ -236,7 +236,7 @@ def test_foreign_sender_of_the_command_id_is_a_fault_on_a_bus(tmp_path, udp_port
     o, e = run.communicate(timeout=120)
     # the run fails and says why: its controller latched a fault the scenario does not expect
     assert run.returncode == 1 and "FOREIGN_SENDER" in e and "incomplete log" not in e, e[-2000:]
-    from abs_testcell.logdata import read_log
+    from abs_common.logs import read_log
 
     d = read_log(out / "run.log")
     codes = {contract.choice_name("ABS_STATUS", "FaultCode", int(v)) for v in d["ABS_STATUS"].get("FaultCode")}

@@ -11,7 +11,7 @@ import numpy as np
 import pytest
 
 from abs_testcell.inproc import run_inproc
-from abs_testcell.logdata import read_log
+from abs_common.logs import read_log
 from abs_testcell import report
 
 T_FAULT = 2.3

@@ -26,13 +26,13 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p = subcommand(sub, "replay", help="re-run the controller on logs (or --to-bus: play a log onto a bus)")
     p.add_argument("logs", nargs="+", metavar="LOG", help="log files in any format python-can reads (.asc .blf .log .trc .csv .mf4, .gz)")
     p.add_argument("--config", help="controller YAML (for a bit-exact replay: the run's abs_node.yaml)")
-    p.add_argument("--out", help="output directory (replay.json, report.json, report.png, decoded/*.csv)")
+    p.add_argument("--out", help="output directory (replay.json, replay.log: the input with the recomputed controller frames, decoded/*.csv)")
     p.add_argument("--map", help="signal map YAML for logs that follow another DBC")
     p.add_argument("--tolerance", type=_tolerance, default=1.0, help="largest duty difference (percent) that still agrees (default 1)")
     p.add_argument("--bit-exact", action="store_true", help="agree only if every recomputed command equals the logged one byte for byte")
     p.add_argument("--no-compare", action="store_true", help="recompute only (logs without the controller's commands, e.g. a car's): "
                    "no comparison; the replay still fails if it ran no control step")
-    p.add_argument("--no-report", action="store_true", help="skip report.json, report.png and the CSV files")
+    p.add_argument("--no-report", action="store_true", help="skip replay.log and the CSV files")
     p.add_argument("--quiet", action="store_true", help="no progress bar")
     g = p.add_argument_group("--to-bus (python-can player semantics)")
     g.add_argument("--to-bus", action="store_true", help="play the log onto the bus in real time instead of replaying the controller")
@@ -115,7 +115,7 @@ class _Progress:
 
 
 def _replay_one(path: Path, out: Path | None, args: argparse.Namespace, cfg, contract, smap) -> int:  # noqa: ANN001
-    from abs_testcell.logdata import LogSource, LogStats
+    from abs_common.logs import LogSource, LogStats
 
     stats = LogStats()
     t0 = time.perf_counter()
@@ -206,21 +206,28 @@ def _line(s: dict, agree: bool | None) -> str:
 
 
 def _outputs(out: Path, path: Path, res, contract, smap) -> None:  # noqa: ANN001
-    """report.json and report.png of the replay (the input with the recomputed controller
-    frames in place of the logged ones), and every decoded message as CSV."""
-    from abs_testcell import report
-    from abs_testcell.logdata import LogSource, read_messages
+    """``replay.log``: the input with the recomputed controller frames in place of the
+    logged ones, in candump format (the record of the replay: ``abs-testcell report
+    D/replay.log`` gives the test cell's report of it); every decoded message as CSV."""
+    from abs_common.candump import CandumpWriter
+    from abs_common.logs import LogSource, read_messages
 
     abs_ids = {m.frame_id for m in contract.sent_by("ABS")}
     source = LogSource(path)
     frames: Any = source
     if smap is not None:
         frames = (f for m in source for f in (smap.translate(m) or ([m] if m.arbitration_id in contract.by_id else [])))
-    data = read_messages(merged_log(frames, res.out_frames, abs_ids), str(out / "replay"), contract)
-    if data.has("PLANT_TRUTH"):
-        m = report.compute(data, contract)
-        report.write_json(m, out / "report.json")
-        report.plot_or_note(data, out / "report.png", title=f"replay of {path.name}")
+    writer = CandumpWriter(str(out / "replay.log"))
+    try:
+
+        def record() -> Any:
+            for m in merged_log(frames, res.out_frames, abs_ids):
+                writer.on_message_received(m)
+                yield m
+
+        data = read_messages(record(), str(out / "replay.log"), contract)
+    finally:
+        writer.stop()
     dec = out / "decoded"
     dec.mkdir(exist_ok=True)
     for name, ser in data.series.items():
@@ -233,7 +240,7 @@ def _outputs(out: Path, path: Path, res, contract, smap) -> None:  # noqa: ANN00
 
 
 def _to_bus(args: argparse.Namespace) -> int:
-    from abs_testcell.logdata import LogStats, iter_log
+    from abs_common.logs import LogStats, iter_log
 
     spec = spec_from_args(args)
     if not args.gap >= 0:

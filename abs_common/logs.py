@@ -20,17 +20,17 @@ from typing import Any, Iterable, Iterator
 import can
 import numpy as np
 
-from abs_common.dbc import Contract, load_contract
-from abs_common.e2e import Profile2
-from abs_common.errors import UserError
-
 from .candump import error_line
-from abs_common.wire import Codec
+from .dbc import Contract, load_contract
+from .e2e import Profile2
+from .errors import UserError
+from .wire import Codec
 
 log = logging.getLogger(__name__)
 
 LOG_SUFFIXES = (".asc", ".blf", ".log", ".trc", ".csv", ".mf4", ".db")
 LOCKSTEP_EPOCH_S = 946_684_800.0  # 2000-01-01T00:00:00Z: simulation time 0 in every lock-step log
+LOCKSTEP_STEP_S = 1e-5  # lock-step logs: 10 us between the frames of one cycle, in their order
 
 
 @dataclass
