@@ -31,6 +31,7 @@ from typing import Any
 import numpy as np
 
 from abs_common.dbc import Contract, load_contract
+from plant_node.oracle import WINDOW, crossing
 
 from abs_common.logs import LogData
 
@@ -65,17 +66,6 @@ def _runs(mask: np.ndarray) -> list[tuple[int, int]]:
         else:
             i += 1
     return out
-
-
-def _crossing_x(v: np.ndarray, x: np.ndarray, level: float) -> float | None:
-    below = np.nonzero(v <= level)[0]
-    if len(below) == 0:
-        return None
-    i = int(below[0])
-    if i == 0:
-        return float(x[0])
-    f = (v[i - 1] - level) / (v[i - 1] - v[i]) if v[i - 1] > v[i] else 1.0
-    return float(x[i - 1] + f * (x[i] - x[i - 1]))
 
 
 def distance(tr: Any) -> np.ndarray:
@@ -139,8 +129,8 @@ def compute(data: LogData, contract: Contract | None = None) -> dict[str, Any]:
             ideal_stop = float(info.get("IdealStopDist")[iv][-1])
         if np.any(wv):
             ideal_win = float(info.get("IdealWindowDist")[wv][-1])
-    xa = _crossing_x(v[k0:], x[k0:], 0.8 * v0)
-    xb = _crossing_x(v[k0:], x[k0:], 0.1 * v0)
+    xa = crossing(v[k0:], x[k0:], WINDOW[0] * v0)
+    xb = crossing(v[k0:], x[k0:], WINDOW[1] * v0)
     win = (xb - xa) if (xa is not None and xb is not None) else None
     run.update(
         ideal_stopping_distance_m=_num(ideal_stop),

@@ -36,7 +36,7 @@ from abs_common.errors import ConfigError, UserError, sigterm_as_interrupt
 from abs_node.config import AbsConfig, default_abs_path
 from abs_node.node import require_contract as abs_require
 from plant_node.config import PlantConfig, default_plant_path, load_scenario
-from plant_node.node import require_contract as plant_require
+from plant_node.plantcan import require_contract as plant_require
 
 from . import verdict
 from abs_common.logs import LogData, LogStats, iter_log, read_messages

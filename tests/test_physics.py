@@ -10,7 +10,10 @@ import pytest
 from abs_common import config as cfgmod
 from plant_node import core
 from plant_node.config import PlantConfig, Scenario
-from plant_node.sim import PASSIVE, TestCell, ValveCommand, ideal_stop, simulate
+from plant_node.batch import simulate
+from plant_node.cell import PASSIVE, TestCell, ValveCommand
+from plant_node.oracle import ideal_stop
+from plant_node.sensors import Sensors
 from plant_node.tyre import PRESETS, dmu_of, mu_of
 
 
@@ -112,11 +115,12 @@ def test_tooth_timing_quantisation():
             {"initial_speed_mps": omega * 0.3, "pedal": {"apply_at_s": 100.0}, "duration_s": 1.0, "end": "duration"},
         )
         values, fresh = [], 0
+        sens = Sensors(c)
         while not c.finished():
             c.set_command(PASSIVE)
             c.step()
             n_before = int(c.S[core.N_EDGES])
-            values.append(c.wheel_speeds()["WheelSpeed_F"])
+            values.append(sens.wheel_speeds()["WheelSpeed_F"])
             fresh += n_before > 0
         w_true = float(c.S[core.W])
         assert np.allclose(values[20:], w_true, rtol=1e-6)
@@ -126,14 +130,15 @@ def test_tooth_timing_quantisation():
 
 def test_locked_wheel_reading_decays_to_zero():
     c = cell({"drum": {"spin_up_s": 100.0}}, {"pedal": {"apply_at_s": 100.0}, "duration_s": 1.0})
+    sens = Sensors(c)
     c.step()
-    c.wheel_speeds()
+    sens.wheel_speeds()
     c.S[core.W] = 0.0
     c.Q[core.QW + core.QW_N_LOAD] = 0.0  # no tyre force: the wheel stays still
     readings = []
     for _ in range(30):
         c.step()
-        readings.append(c.wheel_speeds()["WheelSpeed_F"])
+        readings.append(sens.wheel_speeds()["WheelSpeed_F"])
     assert all(b <= a for a, b in zip(readings, readings[1:]))
     assert readings[-1] == 0.0  # no edge for 0.1 s reads as standstill
 

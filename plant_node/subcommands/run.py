@@ -20,7 +20,8 @@ from abs_common.cli import (
 from abs_common.errors import UserError
 
 from ..config import load_plant, load_scenario
-from ..node import NoController, PlantNode, run_lockstep, run_realtime
+from ..loop import NoController, run_lockstep, run_realtime
+from ..node import PlantNode
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:

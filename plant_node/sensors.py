@@ -1,0 +1,117 @@
+"""The test cell's sensors: toothed-wheel speed sensors, the accelerometer, the
+pressure sensors and the drum reference, with their faults. Each is read when the
+frame that carries it is due (its reading covers the time since the last one) and
+draws its noise from the cell's seeded generator, in the order the frames go out."""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from . import core
+from .cell import WHEELS, TestCell
+
+G = 9.80665
+
+
+@dataclass
+class _WheelSensor:
+    pitch_nominal: float  # rad between edges
+    t_ref: float = 0.0  # time of the last edge used
+    omega: float = 0.0  # last reading, rad/s
+    frozen: float | None = None  # the held reading of a stuck sensor
+
+
+class Sensors:
+    """The readings of one test cell's sensors, named as the DBC's signals."""
+
+    def __init__(self, cell: TestCell) -> None:
+        self.cell = cell
+        pitch = 2.0 * math.pi / cell.edges_per_rev
+        self.wheels = [_WheelSensor(pitch_nominal=pitch, omega=float(cell.S[core.W + i])) for i in range(2)]
+        self.accel_frozen: float | None = None
+
+    def _wheel_speed(self, i: int) -> tuple[float, int]:
+        """Speed from the time between the edges seen since the last reading."""
+        c = self.cell
+        cfg = c.plant.sensors.wheel_speed
+        sen = self.wheels[i]
+        t = c.cycle_time
+        n = int(c.S[core.N_EDGES + i])
+        c.S[core.N_EDGES + i] = 0.0
+        wheel = WHEELS[i]
+        if any(f.wheel == wheel for f in c.faults("wheel_dropout")):
+            n = 0
+        if n > 0:
+            t_last = float(c.S[core.T_EDGE + i])
+            if cfg.jitter_us > 0:
+                t_last += c.gauss() * cfg.jitter_us * 1e-6
+            dt_edges = t_last - sen.t_ref
+            if dt_edges > 1e-6:
+                sen.omega = n * sen.pitch_nominal / dt_edges
+            sen.t_ref = t_last
+        else:
+            since = t - sen.t_ref
+            if since > 0.1:
+                sen.omega = 0.0
+            elif since > 0:
+                sen.omega = min(sen.omega, sen.pitch_nominal / since)
+        omega = sen.omega
+        if any(f.wheel == wheel for f in c.faults("wheel_stuck")):
+            if sen.frozen is None:
+                sen.frozen = omega
+            omega = sen.frozen
+        else:
+            sen.frozen = None
+        for f in c.faults("wheel_spike"):
+            if f.wheel == wheel:
+                omega += f.value
+        qual = 1 if any(f.wheel == wheel for f in c.faults("wheel_quality")) else 0
+        return max(0.0, omega), qual
+
+    def wheel_speeds(self) -> dict[str, float]:
+        (wf, qf), (wr, qr) = self._wheel_speed(0), self._wheel_speed(1)
+        return {"WheelQual_F": qf, "WheelQual_R": qr, "WheelSpeed_F": wf, "WheelSpeed_R": wr}
+
+    def vehicle_motion(self) -> dict[str, float]:
+        c = self.cell
+        ac = c.plant.sensors.accel
+        # the sensor oversamples and averages over the period (no aliasing of the PWM ripple)
+        n = c.S[core.ACC_N]
+        a_mean = float(c.S[core.ACC_SUM] / n) if n > 0 else float(c.S[core.ACC_F])
+        c.S[core.ACC_SUM] = 0.0
+        c.S[core.ACC_N] = 0.0
+        a = a_mean / G + ac.bias_g
+        for f in c.faults("accel_bias_jump"):
+            a += f.value
+        if ac.noise_g_rms > 0:
+            a += c.gauss() * ac.noise_g_rms
+        if ac.resolution_g > 0:
+            a = round(a / ac.resolution_g) * ac.resolution_g
+        a = max(-ac.range_g, min(ac.range_g, a))
+        if c.faults("accel_stuck"):
+            if self.accel_frozen is None:
+                self.accel_frozen = a
+            a = self.accel_frozen
+        else:
+            self.accel_frozen = None
+        drum = float(c.S[core.V])
+        if c.plant.sensors.drum_noise_mps_rms > 0:
+            drum += c.gauss() * c.plant.sensors.drum_noise_mps_rms
+        return {
+            "AccelQual": 1 if c.faults("accel_quality") else 0,
+            "DrumQual": 0,
+            "AccelX": a,
+            "DrumSpeed": max(0.0, drum),
+        }
+
+    def brake_status(self) -> dict[str, float]:
+        c = self.cell
+        sd = c.plant.sensors.pressure_noise_bar_rms
+        noise = (c.gauss() * sd, c.gauss() * sd, c.gauss() * sd) if sd > 0 else (0.0, 0.0, 0.0)
+        return {
+            "PedalSwitch": 1 if c.pedal_applied() else 0,
+            "MasterCylPressure": max(0.0, float(c.S[core.PMC]) + noise[0]),
+            "CaliperPressure_F": max(0.0, float(c.S[core.P]) + noise[1]),
+            "CaliperPressure_R": max(0.0, float(c.S[core.P + 1]) + noise[2]),
+        }
