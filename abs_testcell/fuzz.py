@@ -44,6 +44,8 @@ from abs_node.node import AbsNode
 from plant_node.config import PlantConfig
 from plant_node.node import PlantNode
 
+from .lockstep import ExchangeError, Lockstep
+
 from .runner import resolved_configs
 
 KINDS = (
@@ -252,42 +254,23 @@ def run_episode(plan: FuzzPlan) -> FuzzResult:
     mut_in = Mutator(contract, node.e2e, plan, rng)
     mut_out = Mutator(contract, node.e2e, plan, rng)
     check = Checker(contract, node.e2e)
-    latency = plant.plant.timing.command_latency_ms / 1000.0
-    cmd_id = plant.cmd_id
-    while res.frames < plan.max_frames:
-        now = int(round(plant.cell.cycle_time * 1e9))
-        answer: list[can.Message] = []
-        for m0 in plant.cycle_frames():
-            for m in mut_in(m0):
-                res.frames += 1
-                try:
-                    due = node.feed(m, now)
-                    if due:
-                        answer += node.step(node.sim_now_ns or 0)
-                        res.steps += 1
-                except Exception as e:  # noqa: BLE001 - a finding, recorded
-                    res.exceptions.append(_exc("controller", e))
-                    return _finish(res, node, mut_in, mut_out)
+
+    def to_plant(answer: list[can.Message]) -> list[can.Message]:
         for a in answer:
             check.check(a, node.sup.state, res)
-        for a0 in answer:
-            for a in (mut_out(a0) if plan.fuzz_commands else [a0]):
-                res.frames += 1
-                try:
-                    if a.arbitration_id == cmd_id:
-                        plant.cell.advance(latency)
-                    plant.command_received(a, now)
-                except Exception as e:  # noqa: BLE001
-                    res.exceptions.append(_exc("plant", e))
-                    return _finish(res, node, mut_in, mut_out)
-        res.states[node.sup.state] += 1
+        return [m for a in answer for m in (mut_out(a) if plan.fuzz_commands else [a])]
+
+    ex = Lockstep(plant, node, to_node=mut_in, to_plant=to_plant)
+    while ex.frames < plan.max_frames:
         try:
-            if plant.finished():
-                break
-            plant.close_cycle()
-        except Exception as e:  # noqa: BLE001
-            res.exceptions.append(_exc("plant step", e))
+            more = ex.cycle()
+        except ExchangeError as e:  # a finding, recorded
+            res.exceptions.append(_exc(e.where, e.__cause__ or e))
             break
+        res.states[node.sup.state] += 1
+        if not more:
+            break
+    res.frames, res.steps = ex.frames, ex.steps
     return _finish(res, node, mut_in, mut_out)
 
 

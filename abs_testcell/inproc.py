@@ -1,9 +1,9 @@
 """Lock-step without a bus: both nodes' own code in one process, frame for frame.
 
 The plant's ``PlantNode`` and the controller's ``AbsNode`` exchange the same
-encoded, E2E-protected frames they would put on the bus, in the order the
-lock-step protocol fixes, and the same ``Recorder`` writes them, so the log
-equals the one a bus run records (a test checks this). It runs tens of
+encoded, E2E-protected frames they would put on the bus (``lockstep.Lockstep``),
+and the same ``Recorder`` writes them, so the log equals the one a bus run records
+(a test checks this). It runs tens of
 times faster than real time and serves the comparison and fast tests.
 """
 
@@ -21,6 +21,7 @@ from abs_node.node import AbsNode
 from plant_node.config import PlantConfig
 from plant_node.node import PlantNode
 
+from .lockstep import Lockstep
 from .recorder import Recorder
 from .runner import resolved_configs
 
@@ -61,26 +62,10 @@ def run_inproc(
     node = AbsNode(abs_cfg, contract)
     log_path = out / log_name
     rec = Recorder(log_path, contract, lockstep=True)
-    latency = plant_cfg.timing.command_latency_ms / 1000.0
-    cmd_id = plant.cmd_id
+    ex = Lockstep(plant, node, on_frame=rec.on_message_received)
     try:
-        while True:
-            now = int(round(plant.cell.cycle_time * 1e9))
-            answer = []
-            for m in plant.cycle_frames():
-                rec.on_message_received(m)
-                if node.feed(m, now):
-                    answer = node.step(node.sim_now_ns or 0)
-            for m in answer:
-                rec.on_message_received(m)
-                if m.arbitration_id == cmd_id:
-                    plant.cell.advance(latency)
-                plant.command_received(m, now)
-            if plant.finished():
-                break
-            plant.close_cycle()
-        for m in node.passive_frames():  # what abs-node sends when it is stopped
-            rec.on_message_received(m)
+        ex.run()
+        ex.stop()  # what abs-node sends when it is stopped
     finally:
         rec.stop()
     return InprocResult(log_path, plant.stats.cycles, plant, node)

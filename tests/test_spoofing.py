@@ -11,6 +11,7 @@ with a spoofer on the bus without applying one of its commands.
 
 from __future__ import annotations
 
+import json
 import re
 import subprocess
 import sys
@@ -28,6 +29,7 @@ from abs_node.config import AbsConfig
 from abs_node.node import AbsNode
 from abs_testcell.runner import resolved_configs
 from plant_node.config import PlantConfig
+from abs_testcell.lockstep import Lockstep
 from plant_node.node import PlantNode
 
 from .conftest import ROOT, run_py
@@ -62,21 +64,15 @@ def loop(auth_key=None, spoof=None, seed=0, scenario="fig5_dry_slip010"):  # noq
     plant.cell.set_command = record
     rng = np.random.default_rng(seed)
     spoofed: list[bytes] = []
-    k = 0
-    while True:
-        now = int(round(plant.cell.cycle_time * 1e9))
-        answer = []
-        for m in plant.cycle_frames():
-            if node.feed(m, now):
-                answer = node.step(node.sim_now_ns or 0)
-        extra = spoof(k, rng, answer) if spoof else []
-        spoofed += [bytes(m.data) for m in extra if m.arbitration_id == 0xA0]
-        for m in answer + extra:
-            plant.command_received(m, now)
-        if plant.finished():
-            break
-        plant.close_cycle()
-        k += 1
+    cycle = [0]
+
+    def to_plant(answer):  # noqa: ANN001 - the genuine answer, then the third node's frames
+        extra = spoof(cycle[0], rng, answer) if spoof else []
+        spoofed.extend(bytes(m.data) for m in extra if m.arbitration_id == 0xA0)
+        cycle[0] += 1
+        return answer + extra
+
+    Lockstep(plant, node, to_plant=to_plant).run()
     return plant, node, applied, spoofed
 
 
@@ -116,26 +112,20 @@ def test_spoofed_frames_without_valid_protection_are_rejected_every_time():
 
 def test_spoofed_sensor_frames_are_rejected_and_counted():
     ws = C.message("WHEEL_SPEEDS")
-    n_spoof = 0
 
     scen, spath, plant_raw, abs_raw = resolved_configs("fig5_dry_slip010", None, None, None)
     abs_raw["clock"] = "sim"
     plant = PlantNode(cfgmod.build(PlantConfig, plant_raw, "plant"), scen, lockstep=True)
     node = AbsNode(cfgmod.build(AbsConfig, abs_raw, "abs"), plant.contract)
     rng = np.random.default_rng(1)
-    while not plant.finished():
-        now = int(round(plant.cell.cycle_time * 1e9))
-        answer = []
-        for m in plant.cycle_frames():
-            if node.feed(m, now):
-                answer = node.step(node.sim_now_ns or 0)
-        # a third node: wheel speeds of zero (a locked wheel) with a wrong CRC
-        fake = bytearray(rng.bytes(ws.dlc))
-        node.feed(can.Message(arbitration_id=ws.frame_id, data=bytes(fake), is_extended_id=False), now)
+    n_spoof = 0
+
+    def third_node(k):  # noqa: ANN001 - wheel speeds with a random payload, so a wrong CRC
+        nonlocal n_spoof
         n_spoof += 1
-        for m in answer:
-            plant.command_received(m, now)
-        plant.close_cycle()
+        return [can.Message(arbitration_id=ws.frame_id, data=bytes(rng.bytes(ws.dlc)), is_extended_id=False)]
+
+    Lockstep(plant, node, extra_to_node=third_node).run()
     st = node.parser.state("WHEEL_SPEEDS").stats
     assert st.crc_errors + st.counter_jumps + st.counter_repeats >= n_spoof - n_spoof // 16 - 2
     assert node.parser.rejected() >= n_spoof * 0.9
@@ -226,7 +216,7 @@ def test_foreign_sender_of_the_command_id_is_a_fault_on_a_bus(tmp_path, udp_port
     controller notices its own ID from someone else and faults FOREIGN_SENDER."""
     bus = ["-i", "udp_multicast", "--bus-kwargs", f"port={udp_port}"]
     out = tmp_path / "run"
-    run = subprocess.Popen([sys.executable, "-m", "abs_testcell.cli", "run", "realtime_10s", "--realtime", "--out", str(out), "--no-plot", *bus],
+    run = subprocess.Popen([sys.executable, "-m", "abs_testcell.cli", "run", "realtime_10s", "--realtime", "--sched-fifo", "--out", str(out), "--no-plot", *bus],
                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     time.sleep(6)  # both nodes up and the stop under way
     sp = _spoofer(bus, 1.0, "bad_crc")
@@ -234,13 +224,12 @@ def test_foreign_sender_of_the_command_id_is_a_fault_on_a_bus(tmp_path, udp_port
     assert sp.returncode == 0, se
     sent = int(so.split()[0])
     o, e = run.communicate(timeout=120)
-    # the run fails and says why: its controller latched a fault the scenario does not expect
-    assert run.returncode == 1 and "FOREIGN_SENDER" in e and "incomplete log" not in e, e[-2000:]
-    from abs_common.logs import read_log
-
-    d = read_log(out / "run.log")
-    codes = {contract.choice_name("ABS_STATUS", "FaultCode", int(v)) for v in d["ABS_STATUS"].get("FaultCode")}
-    assert "FOREIGN_SENDER" in codes, codes
+    # the run fails and says why: frames of a second sender, and a fault it does not expect
+    assert run.returncode == 1 and "second sender (VALVE_CMD" in e and "incomplete log" not in e, e[-2000:]
+    # FOREIGN_SENDER trips (the latched code is the first fault: on a loaded machine that
+    # can be an input timeout before the spoofer starts, so the summary's count is checked)
+    summary = json.loads((out / "abs_node.summary.json").read_text())
+    assert summary["faults_seen"].get("FOREIGN_SENDER", 0) > 0, summary
     plant_says = (out / "plant_node.stderr").read_text()
     m = re.search(r"(\d+) rejected", plant_says)
     assert m and int(m.group(1)) >= sent, plant_says[-1500:]  # the plant rejected every spoofed command
