@@ -14,6 +14,7 @@ here reads a clock.
 
 from __future__ import annotations
 
+import enum
 from dataclasses import dataclass, field
 from typing import Any, Iterable, Mapping
 
@@ -179,6 +180,14 @@ class RxStats:
         return self.crc_errors + self.counter_repeats + self.counter_jumps + self.dlc_errors
 
 
+class Reject(enum.Enum):
+    """Why the last frame of a message was refused (what a fault code is chosen by)."""
+
+    DLC = "DLC"
+    CRC = "CRC"
+    COUNTER = "counter"  # a repeat, a jump, or no count-up while resynchronising
+
+
 @dataclass
 class RxState:
     """Per-message state of the parser."""
@@ -193,7 +202,8 @@ class RxState:
     fail_count: int = 0
     updates: int = 0
     stats: RxStats = field(default_factory=RxStats)
-    last_error: str = ""
+    last_error: str = ""  # what was wrong with the last refused frame, in words
+    last_reject: Reject | None = None
     sync_left: int = 0
     _timed_out: bool = True
 
@@ -302,11 +312,13 @@ class Parser:
         if len(data) != spec.dlc:
             st.stats.dlc_errors += 1
             st.last_error = f"DLC {len(data)} instead of {spec.dlc}"
+            st.last_reject = Reject.DLC
             return BAD_DLC
         if self.check_crc and not self.e2e.check(data, spec.data_ids):
             st.stats.crc_errors += 1
             st.fail_count = min(st.fail_count + 1, self.max_fail)
             st.last_error = "CRC"
+            st.last_reject = Reject.CRC
             return BAD_CRC
         if self.check_counter:
             c = data[1] & 0x0F
@@ -329,6 +341,7 @@ class Parser:
                     st.sync_left = SYNC_FRAMES
                     st.stats.counter_jumps += 1
                     st.last_error = "counter not counting while resynchronising"
+                    st.last_reject = Reject.COUNTER
                     return COUNTER_JUMP
             else:
                 delta = (c - last) & 0x0F
@@ -336,12 +349,14 @@ class Parser:
                     st.stats.counter_repeats += 1
                     st.fail_count = min(st.fail_count + 1, self.max_fail)
                     st.last_error = "counter repeated"
+                    st.last_reject = Reject.COUNTER
                     return COUNTER_REPEAT
                 if delta > self.max_delta_counter:
                     st.stats.counter_jumps += 1
                     st.fail_count = min(st.fail_count + 1, self.max_fail)
                     st.counter = c  # resynchronise: the next frame continues from here
                     st.last_error = f"counter jumped by {delta}"
+                    st.last_reject = Reject.COUNTER
                     return COUNTER_JUMP
                 st.stats.lost_frames += delta - 1
             st.counter = c
@@ -350,6 +365,7 @@ class Parser:
         except Exception:  # pragma: no cover - DLC is checked above; defensive
             st.stats.dlc_errors += 1
             st.last_error = "undecodable"
+            st.last_reject = Reject.DLC
             return BAD_DLC
         if st.fail_count:
             st.fail_count -= 1

@@ -11,6 +11,8 @@ from abs_common.config import ConfigError, deep_merge, field
 from abs_common.dbc import data_dir
 from abs_common.netcfg import BusConfig, RealtimeConfig, SecurityConfig, WireConfig
 
+from .stability import check_kv_dt
+
 LAWS = ("robust", "smc", "smc_minor_loop", "smc_boundary_layer", "rule_based", "none")
 
 
@@ -37,7 +39,7 @@ class ControllerConfig:
     law: Literal["robust", "smc", "smc_minor_loop", "smc_boundary_layer", "rule_based", "none"] = "robust"
     b3_hat: float = field(1.4, gt=0, doc="estimate of b3 = 1/Jw, 1/(kg m^2)")
     ga_hat_nm_per_ms: float = field(20.0, gt=0, doc="estimated valve torque rate at full duty, N m/ms")
-    kv_dt: float | Literal["optimal"] = field("optimal", gt=0, doc="kv times dt; 'optimal' = (2 - beta)/beta (Eq. 15) at beta_range's upper end")
+    kv_dt: float | Literal["optimal"] = field("optimal", gt=0, doc="kv times dt; 'optimal': Eq. 15's criterion for the modelled loop at beta_range's upper end (abs_node.design); checked against Eq. 13b when the law is built")
     beta_range: tuple[float, float] = field((0.2, 1.2), gt=0, lt=2, doc="range of beta = b3 ga / (b3_hat ga_hat) the design must hold for")
     smc_gain: float = field(25.0, gt=0, doc="k of the sliding-mode laws, 1/s")
     boundary_layer: float = field(0.05, gt=0, le=1, doc="phi of the boundary-layer law (slip)")
@@ -122,40 +124,18 @@ class AbsConfig:
     dbc: str | None = None
 
     def __post_init__(self) -> None:
+        c = self.controller
+        if c.kv_dt != "optimal":  # 'optimal' is resolved (inside the bound) when the law is built
+            check_kv_dt(float(c.kv_dt), c.beta_range[1], self.period_ms)
         if self.deadline_ms > self.period_ms:
             raise ValueError(
                 f"deadline_ms: {self.deadline_ms:g} ms is longer than the period ({self.period_ms:g} ms): "
                 "a command must leave before the next cycle's trigger"
             )
-        dt = self.period_ms / 1000.0
-        kv_dt = self.kv_dt_value
-        lo, hi = self.controller.beta_range
-        # Eq. 13b: 0 < kv dt < 2 (2 - beta) / beta for every beta in the range; tightest at the top
-        bound = 2.0 * (2.0 - hi) / hi
-        if not 0 < kv_dt < bound:
-            raise ValueError(
-                f"controller: kv*dt = {kv_dt:.4g} is outside the stability bound of Eq. 13b for "
-                f"beta up to {hi:g}: 0 < kv*dt < {bound:.4g} (kv = {kv_dt / dt:.4g} 1/s at dt = {dt * 1000:g} ms)"
-            )
 
     @property
     def dt(self) -> float:
         return self.period_ms / 1000.0
-
-    @property
-    def kv_dt_value(self) -> float:
-        """kv * dt, resolving 'optimal' by Eq. 15 at the top of the beta range."""
-        kv = self.controller.kv_dt
-        if kv == "optimal":
-            from .design import optimal_kv_dt
-
-            c = self.controller
-            return optimal_kv_dt(c.actuator.model, c.actuator.lag_ms, c.total_delay, c.beta_range[1], self.dt)
-        return float(kv)
-
-    @property
-    def kv(self) -> float:
-        return self.kv_dt_value / self.dt
 
 
 def default_abs_path() -> Path:

@@ -30,11 +30,13 @@ from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
+from typing import Protocol
 
 from .config import AbsConfig
 
 BRAKE = 0
 SPIN = 1
+MAX_HOLD = 3  # periods a stale wheel speed may hold the valves before the law steps anyway
 
 
 @dataclass
@@ -54,6 +56,39 @@ class WheelControlState:
     lam_f: float = 0.0  # filtered slip (controller.slip_filter)
     omega_seen: float = -1.0  # last wheel-speed value received
     held: int = 0  # periods held since the last fresh slip sample
+
+
+@dataclass
+class LawInput:
+    """What a law needs in one cycle for one wheel."""
+
+    lam: float  # measured (filtered) slip
+    target: float  # lambdaT of the wheel's mode
+    x1: float  # vehicle speed as wheel angular speed, rad/s
+    x2: float  # wheel angular speed, rad/s
+    tb_max: float  # torque ceiling: what the pedal (or the pump) supplies, N m
+    radius_m: float
+    dt: float  # control period, s
+    new_edge: bool  # the wheel speed is a new reading (not a repeat of the last)
+
+
+class Law(Protocol):
+    """A wheel's slip law: the robust law of the paper, its sliding-mode steps and the
+    rule-based baseline. ``update`` returns the signed valve duty in [-1, 1]."""
+
+    updates_omega_prev: bool  # keeps WheelControlState.omega_prev itself while active
+
+    def enter(self, st: "WheelControlState", mode: int, lam: float, x1: float, x2: float, tb_now: float, omega: float) -> None: ...
+
+    def update(self, st: "WheelControlState", inp: LawInput) -> float: ...
+
+
+def gain_x(mode: int, x1: float, x2: float, lam: float) -> float:
+    """The factor x in Tbc = -(x / b3_hat) w: x1 braking (Eq. 10a), x2 / (1 - lam)
+    antispin (Eq. 18a)."""
+    if mode == SPIN:
+        return x2 / max(1e-3, 1.0 - lam)
+    return x1
 
 
 def sat(x: float, lo: float, hi: float) -> float:
@@ -90,13 +125,16 @@ class SlipLaw:
        follow below zero torque still releases.
     """
 
-    def __init__(self, cfg: AbsConfig) -> None:
+    updates_omega_prev = False
+
+    def __init__(self, cfg: AbsConfig, kv_dt: float) -> None:
+        """``kv_dt``: the gain times the period, resolved by ``design.resolve_kv_dt``."""
         c = cfg.controller
         self._setup(
             law=c.law,
             b3_hat=c.b3_hat,
             ga_hat_nm_per_ms=c.ga_hat_nm_per_ms,
-            kv=cfg.kv,
+            kv=kv_dt / cfg.dt,
             smc_gain=c.smc_gain,
             boundary_layer=c.boundary_layer,
             model=c.actuator.model,
@@ -141,14 +179,25 @@ class SlipLaw:
         self.d = measurement_delay
         self.teeth = edges_per_rev
 
-    def gain_x(self, st: WheelControlState, x1: float, x2: float, lam: float) -> float:
-        """The factor x in Tbc = -(x / b3_hat) w: x1 braking, x2 / (1 - lam) antispin."""
-        if st.mode == SPIN:
-            return x2 / max(1e-3, 1.0 - lam)
-        return x1
-
-    def enter(self, st: WheelControlState, mode: int, lam: float, x: float, tb_now: float) -> None:
+    def enter(self, st: WheelControlState, mode: int, lam: float, x1: float, x2: float, tb_now: float, omega: float) -> None:
         """Bumpless start: the torque model and w match the torque applied now."""
+        self.start(st, mode, lam, gain_x(mode, x1, x2, lam), tb_now)
+
+    def update(self, st: WheelControlState, inp: LawInput) -> float:
+        """A law step on a fresh slip sample; where the wheel speed repeats (no new tooth
+        edge), hold the valves for up to MAX_HOLD periods and then step over the time
+        since the last sample."""
+        if inp.new_edge or st.held >= MAX_HOLD:
+            x = gain_x(st.mode, inp.x1, inp.x2, inp.lam)
+            d = self.measurement_delay(inp.x2, inp.dt)
+            u = self.step(st, inp.lam, inp.target, x, inp.tb_max, inp.dt, d, (st.held + 1) * inp.dt)
+            st.held = 0
+            return u
+        st.held += 1
+        return self.hold(st)
+
+    def start(self, st: WheelControlState, mode: int, lam: float, x: float, tb_now: float) -> None:
+        """Bumpless start with the law's gain factor ``x`` given."""
         st.active = True
         st.mode = mode
         st.lam = lam
@@ -248,6 +297,8 @@ class RuleBasedAbs:
     The wheel acceleration is the rim speed difference over two periods.
     """
 
+    updates_omega_prev = True
+
     def __init__(self, cfg: AbsConfig) -> None:
         r = cfg.rule_based
         self.a_minus = r.decel_threshold_g * 9.80665
@@ -255,11 +306,15 @@ class RuleBasedAbs:
         self.release_slip = r.release_slip
         self.reapply = r.reapply_duty
 
-    def enter(self, st: WheelControlState, omega: float) -> None:
+    def enter(self, st: WheelControlState, mode: int, lam: float, x1: float, x2: float, tb_now: float, omega: float) -> None:
         st.active = True
+        st.mode = mode
         st.phase = 2
         st.omega_prev = omega
         st.w = omega  # rule-based: w holds the wheel speed two periods back
+
+    def update(self, st: WheelControlState, inp: LawInput) -> float:
+        return self.step(st, inp.lam, inp.x2, inp.radius_m, inp.dt)
 
     def step(self, st: WheelControlState, lam: float, omega: float, radius: float, dt: float) -> float:
         acc = (omega - st.w) * radius / (2.0 * dt)

@@ -19,16 +19,14 @@ from __future__ import annotations
 import math
 from functools import lru_cache
 
+from abs_common.errors import ConfigError
+
+from .config import AbsConfig
+
+from .control import SlipLaw, WheelControlState
+from .stability import check_kv_dt, eq13b_bound, eq15_kv_dt
+
 N_STEPS = 160
-
-
-def eq15_kv_dt(beta: float) -> float:
-    return (2.0 - beta) / beta
-
-
-def eq13b_bound(beta: float) -> float:
-    """Upper stability bound on kv*dt for a given beta (Eq. 13b)."""
-    return 2.0 * (2.0 - beta) / beta
 
 
 @lru_cache(maxsize=64)
@@ -38,8 +36,6 @@ def error_sum(model: str, lag_ms: float, delay: float, beta: float, kv_dt: float
     ``model`` is the controller's actuator model; the plant always has the
     solenoid lag ``lag_ms`` (0: none) and a slip measurement ``delay`` periods
     late. Returns inf if the response does not settle."""
-    from .control import SlipLaw, WheelControlState
-
     if kv_dt >= eq13b_bound(min(max(beta, 0.01), 1.99)):
         return math.inf
     b3_hat, ga_hat = 1.4, 20.0  # only the ratios matter: beta scales the true plant
@@ -59,7 +55,7 @@ def error_sum(model: str, lag_ms: float, delay: float, beta: float, kv_dt: float
     x1, b3, ga = 60.0, b3_hat, beta * ga_hat * 1000.0
     tb0 = 800.0
     st = WheelControlState()
-    law.enter(st, 0, -0.1, x1, tb0)
+    law.start(st, 0, -0.1, x1, tb0)
     tau = lag_ms / 1000.0
     p = math.exp(-dt / tau) if tau > 0 else 0.0
     le = tau * (1 - p)
@@ -112,3 +108,17 @@ def optimal_kv_dt(model: str, lag_ms: float, delay: float, beta: float, dt: floa
         else:
             lo = a
     return round(0.5 * (lo + hi), 4)
+
+
+def resolve_kv_dt(cfg: AbsConfig) -> float:
+    """The law's kv * dt for ``cfg``: ``kv_dt: optimal`` resolved by ``optimal_kv_dt`` at
+    the top of the beta range (a numeric value was checked against Eq. 13b at load)."""
+    c = cfg.controller
+    if c.kv_dt != "optimal":
+        return float(c.kv_dt)
+    kv_dt = optimal_kv_dt(c.actuator.model, c.actuator.lag_ms, c.total_delay, c.beta_range[1], cfg.dt)
+    try:
+        check_kv_dt(kv_dt, c.beta_range[1], cfg.period_ms)
+    except ValueError as exc:  # (the optimum lies inside the bound by construction)
+        raise ConfigError(str(exc)) from None
+    return kv_dt

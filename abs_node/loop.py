@@ -38,6 +38,25 @@ class LoopStats:
     sent_by_id: Counter = field(default_factory=Counter)  # frames put on the bus, per arbitration ID
 
 
+class Watchdog:
+    """When the controller steps without a trigger frame (wall clock): 1.5 periods after
+    the last trigger, then one period after each watchdog step, until a trigger comes.
+    The one rule of the live loop and the replay (bit-exact replay depends on it)."""
+
+    def __init__(self, period_ns: int) -> None:
+        self.period_ns = period_ns
+        self.at: int | None = None  # the next watchdog step, ns; None before the first trigger
+
+    def trigger(self, t_ns: int) -> None:
+        self.at = t_ns + self.period_ns + self.period_ns // 2
+
+    def due(self, t_ns: int) -> bool:
+        return self.at is not None and t_ns >= self.at
+
+    def stepped(self, t_ns: int) -> None:
+        self.at = t_ns + self.period_ns
+
+
 def send_all(bus: can.BusABC, frames: list[can.Message], stats: LoopStats) -> bool:
     """Send the cycle's frames; False if any failed (counted, never blocks the loop)."""
     ok = True
@@ -63,16 +82,15 @@ def run(
     """The process loop: receive, feed, step on the trigger (or the watchdog), send.
     ``tick(now_ns)``, if given, runs every iteration (the systemd watchdog ping)."""
     cfg = node.cfg
-    period_ns = int(round(cfg.dt * 1e9))
     deadline_ns = int(round(cfg.deadline_ms * 1e6))
     stats = LoopStats(compute_us=[] if keep_times else None)
     wall = cfg.clock == "wall"
-    watchdog_at = None
+    watchdog = Watchdog(int(round(cfg.dt * 1e9)))
     events = _Events(node)
     while not stop.is_set():
         timeout = 0.1
-        if wall and watchdog_at is not None:
-            timeout = max(0.0, (watchdog_at - time.monotonic_ns()) / 1e9)
+        if wall and watchdog.at is not None:
+            timeout = max(0.0, (watchdog.at - time.monotonic_ns()) / 1e9)
         msg = recv_counted(bus, timeout, stats)
         now = time.monotonic_ns()
         if tick is not None:
@@ -93,15 +111,15 @@ def run(
                 stats.cycles += 1
                 if stats.compute_us is not None:
                     stats.compute_us.append(compute_us)
-                watchdog_at = now + period_ns + period_ns // 2
+                watchdog.trigger(now)
                 events.check()
                 continue
         # no trigger frame (silence, or only other frames such as error frames): the watchdog steps
-        if wall and watchdog_at is not None and now >= watchdog_at:
+        if wall and watchdog.due(now):
             frames = node.step(now)
             node.sent(send_all(bus, frames, stats))
             stats.watchdog_steps += 1
-            watchdog_at = now + period_ns
+            watchdog.stepped(now)
             events.check()
     # leave the valves de-energised: base braking
     send_all(bus, node.passive_frames(), stats)

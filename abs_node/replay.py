@@ -27,6 +27,7 @@ from abs_common.logs import LOCKSTEP_STEP_S
 from abs_common.wire import Codec, Encoder
 
 from .config import AbsConfig
+from .loop import Watchdog
 from .node import AbsNode
 
 SUFFIX = ("_F", "_R")
@@ -222,8 +223,7 @@ def replay(
     trig_id = contract.message(cfg.trigger).frame_id
     known = set(contract.by_id)
     rx_ids = {st.spec.frame_id for st in node.parser.states.values()}
-    period_ns = int(round(cfg.dt * 1e9))
-    watchdog_at: int | None = None
+    watchdog = Watchdog(int(round(cfg.dt * 1e9)))
     last_ns: int | None = None
     # pairing: each command answers the step before it (lock-step: one per SIM_TIME; real time:
     # one per trigger); logged and recomputed commands are paired in that order
@@ -288,11 +288,12 @@ def replay(
         if last_ns is not None and t_ns - last_ns > 1_000_000_000:
             res.gaps += 1
         last_ns = t_ns
-        if not sim_clock:  # the watchdog steps the live loop would have made
-            while watchdog_at is not None and t_ns >= watchdog_at:
-                run_step(watchdog_at, watchdog_at / 1e9)
+        if not sim_clock:  # the watchdog steps the live loop would have made (it wakes on time)
+            while watchdog.due(t_ns):
+                at = watchdog.at
+                run_step(at, at / 1e9)
                 res.watchdog_steps += 1
-                watchdog_at += period_ns
+                watchdog.stepped(at)
         if m.arbitration_id == cmd.frame_id and signal_map is None:
             if len(m.data) == cmd.dlc:
                 if goodbye_next:  # the node's last command as it stopped: no cycle's answer
@@ -322,7 +323,7 @@ def replay(
             if due:
                 run_step((node.sim_now_ns or 0) if sim_clock else t_ns, m.timestamp)
                 if not sim_clock and f.arbitration_id == trig_id:
-                    watchdog_at = t_ns + period_ns + period_ns // 2
+                    watchdog.trigger(t_ns)
                 drain()
     res.recomputed_commands = sum(1 for f in res.out_frames if f[1] == cmd.frame_id)
     drain()

@@ -36,7 +36,7 @@ from __future__ import annotations
 
 from dataclasses import dataclass, field
 
-from abs_common.wire import Parser
+from abs_common.wire import Parser, Reject
 
 from .config import AbsConfig
 
@@ -66,15 +66,26 @@ TIMEOUT_CODE = {
     "WHEEL_SPEEDS": "WHEEL_SPEED_TIMEOUT",
     "VEHICLE_MOTION": "MOTION_TIMEOUT",
     "BRAKE_STATUS": "BRAKE_STATUS_TIMEOUT",
-    "SIM_TIME": "SIM_CLOCK_TIMEOUT",
 }
-REJECT_CODE = {"CRC": "E2E_CRC", "counter": "E2E_COUNTER", "DLC": "WRONG_DLC"}
+REJECT_CODE = {Reject.CRC: "E2E_CRC", Reject.COUNTER: "E2E_COUNTER", Reject.DLC: "WRONG_DLC"}
 # every code this node can latch (the DBC's ABS_STATUS.FaultCode value table must hold them)
 FAULT_CODES = (
     *TIMEOUT_CODE.values(), *REJECT_CODE.values(), "LOOP_OVERRUN", "WHEEL_SPEED_QUALITY", "ACCEL_QUALITY",
     "WHEEL_SPEED_IMPLAUSIBLE", "WHEEL_SPEED_STUCK", "WHEEL_MISMATCH", "ACCEL_OUT_OF_RANGE", "ACCEL_STUCK",
-    "BUS_OFF", "FOREIGN_SENDER", "TX_FAILURE",
+    "BUS_OFF", "FOREIGN_SENDER", "TX_FAILURE", "DRUM_QUALITY",
 )
+
+
+@dataclass(frozen=True)
+class Link:
+    """What the node knows of its own link this cycle."""
+
+    bus_off: bool = False  # the CAN controller reported bus-off
+    foreign_frames: int = 0  # frames with this node's own IDs that it did not send
+    tx_fail_streak: int = 0  # consecutive cycles whose command could not be sent
+
+
+TX_FAILURE_CYCLES = 3  # consecutive cycles without a command sent that are a TX_FAILURE
 
 
 class Supervisor:
@@ -93,6 +104,8 @@ class Supervisor:
         self.stuck_cycles = s.wheel_stuck_cycles
         self.stuck_steady_cycles = s.wheel_stuck_steady_cycles
         self.accel_stuck_cycles = s.accel_stuck_cycles
+        self.foreign_sender = s.foreign_sender
+        self.drum_source = cfg.estimator.source == "drum"
 
     def trip(self, st: SupervisorState, code: str, now_ns: int, wheel: int = 0) -> None:
         if st.state != "FAULT":
@@ -109,10 +122,8 @@ class Supervisor:
                 rs = parser.state(name)
                 if rs.last_ok_ns is None and rs.last_rx_ns is None:
                     continue  # never seen: the INIT state covers it
-                if rs.last_error and (rs.last_rx_ns or 0) >= (rs.last_ok_ns or 0):
-                    for key, code in REJECT_CODE.items():
-                        if rs.last_error.startswith(key):
-                            return code
+                if rs.last_reject is not None and (rs.last_rx_ns or 0) >= (rs.last_ok_ns or 0):
+                    return REJECT_CODE[rs.last_reject]
                 return TIMEOUT_CODE.get(name, "WHEEL_SPEED_TIMEOUT")
         return None
 
@@ -130,8 +141,15 @@ class Supervisor:
         released: tuple[bool, bool],
         late: bool,
         dt: float,
+        link: Link = Link(),
     ) -> None:
         """Run the checks of one cycle; trips FAULT or recovers per the rules."""
+        if link.bus_off:
+            self.trip(st, "BUS_OFF", now_ns)
+        elif link.foreign_frames and self.foreign_sender == "fault":
+            self.trip(st, "FOREIGN_SENDER", now_ns)
+        elif link.tx_fail_streak >= TX_FAILURE_CYCLES:
+            self.trip(st, "TX_FAILURE", now_ns)
         if late:
             st.late_streak += 1
             if st.late_streak >= self.overrun:
@@ -158,6 +176,8 @@ class Supervisor:
             self.trip(st, "WHEEL_SPEED_QUALITY", now_ns, wheel)
         if vm.get("AccelQual"):
             self.trip(st, "ACCEL_QUALITY", now_ns)
+        if self.drum_source and vm.get("DrumQual"):  # the speed reference itself says it is bad
+            self.trip(st, "DRUM_QUALITY", now_ns)
         omega = (ws["WheelSpeed_F"], ws["WheelSpeed_R"])
         rim = (omega[0] * self.radii[0], omega[1] * self.radii[1])
         if fresh:

@@ -13,7 +13,7 @@ from pathlib import Path
 
 sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from abs_node.design import eq13b_bound  # noqa: E402
+from abs_node.stability import eq13b_bound  # noqa: E402
 from tests.test_controller import bisect, diverges  # noqa: E402
 
 

@@ -69,9 +69,13 @@ def test_scenario_errors(tmp_path):
 
 
 def test_kv_optimal_is_eq15_for_the_paper_model():
+    from abs_node.design import resolve_kv_dt
+    from abs_node.node import AbsNode
+
     cfg = cfgmod.build(AbsConfig, {"controller": {"kv_dt": "optimal", "actuator": {"model": "integrator"}, "beta_range": [0.2, 1.2]}}, "x")
-    assert cfg.kv_dt_value == pytest.approx((2 - 1.2) / 1.2)
-    assert cfg.kv == pytest.approx(cfg.kv_dt_value / 0.005)
+    assert resolve_kv_dt(cfg) == pytest.approx((2 - 1.2) / 1.2)
+    node = AbsNode(cfg)  # the law is built with it
+    assert node.kv_dt == resolve_kv_dt(cfg) and node.law.kv == pytest.approx(node.kv_dt / 0.005)
 
 
 @pytest.mark.parametrize(

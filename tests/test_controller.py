@@ -12,7 +12,8 @@ import numpy as np
 import pytest
 
 from abs_node.control import SlipLaw, WheelControlState
-from abs_node.design import eq13b_bound, eq15_kv_dt, error_sum, optimal_kv_dt
+from abs_node.design import error_sum, optimal_kv_dt
+from abs_node.stability import eq13b_bound, eq15_kv_dt
 
 DT = 0.005
 X1 = 60.0
@@ -33,7 +34,7 @@ def closed_loop(beta, kv_dt, n=200, e0=1e-6, d_steps=None, target=-0.1, tb_max=1
     ctl = law(kv_dt, law_name=law_name, ga_hat=ga_hat)
     st = WheelControlState()
     tb = 800.0
-    ctl.enter(st, 0, target, X1, tb)
+    ctl.start(st, 0, target, X1, tb)
     b3 = B3_HAT  # the mismatch is carried by ga
     ga = beta * ga_hat * 1000.0
     d = (b3 / X1) * tb
@@ -114,7 +115,7 @@ def test_anti_windup_keeps_w_consistent_and_recovers_fast():
     # the pedal allows only 300 N m while the target needs 800: saturated for 100 periods
     ctl = law(0.5)
     st = WheelControlState()
-    ctl.enter(st, 0, -0.1, X1, 300.0)
+    ctl.start(st, 0, -0.1, X1, 300.0)
     b3, ga = B3_HAT, GA_HAT * 1000.0
     d = (b3 / X1) * 800.0
     lam, tb = -0.05, 300.0
@@ -143,7 +144,7 @@ def test_sliding_mode_chatters_linear_law_does_not():
     signs = []
     ctl = law(0.5, law_name="smc")
     st = WheelControlState()
-    ctl.enter(st, 0, -0.1, X1, 800.0)
+    ctl.start(st, 0, -0.1, X1, 800.0)
     lam, tb, d = -0.1 + 1e-3, 800.0, (B3_HAT / X1) * 800.0
     for _ in range(200):
         u = ctl.step(st, lam, -0.1, X1, 1e9, DT)

@@ -1,0 +1,97 @@
+"""One wheel's controller: everything between the measurements and the valve duty.
+
+Per cycle, for one wheel: the slip from the estimated vehicle speed and the wheel
+speed, low-pass filtered while controlled (``controller.slip_filter``); activation
+(braking: the pedal is down and the slip passes ``slip_fraction`` of the target, or
+the rim decelerates faster than ``wheel_decel_g``; antispin: the pedal is up and the
+slip passes the fraction of the spin target) and deactivation (pedal released, below
+``min_speed_mps``, or a spin that has died down); the target and the torque ceiling of
+the mode (the master cylinder's pressure braking, the pump's in antispin); then the
+law (``control.Law``: the robust law, its sliding-mode steps, the rule-based baseline).
+"""
+
+from __future__ import annotations
+
+from .config import AbsConfig, WheelParams
+from .control import BRAKE, SPIN, Law, LawInput, RuleBasedAbs, SlipLaw, WheelControlState, slip_braking
+from .design import resolve_kv_dt
+from .inputs import Measurements
+
+G = 9.80665
+
+
+def make_law(cfg: AbsConfig) -> tuple[Law | None, float | None]:
+    """The configured law and, for the paper's laws, its resolved kv * dt."""
+    law = cfg.controller.law
+    if law == "none":
+        return None, None
+    if law == "rule_based":
+        return RuleBasedAbs(cfg), None
+    kv_dt = resolve_kv_dt(cfg)
+    return SlipLaw(cfg, kv_dt), kv_dt
+
+
+class WheelController:
+    def __init__(self, cfg: AbsConfig, wheel: WheelParams, index: int, law: Law | None) -> None:
+        self.cfg = cfg
+        self.wheel = wheel
+        self.i = index
+        self.law = law
+        self.st = WheelControlState()
+        self.act = cfg.activation
+        self.alpha = cfg.controller.slip_filter
+        self.supply_bar = cfg.controller.supply_bar
+        self.radius = wheel.radius_m
+
+    @property
+    def active(self) -> bool:
+        return self.st.active
+
+    def passive(self) -> None:
+        """INIT or FAULT: the valves are not controlled."""
+        self.st.active = False
+
+    def update(self, m: Measurements, v: float, new_edge: bool) -> tuple[float, float]:
+        """(slip, signed valve duty) of this cycle at the estimated speed ``v`` (m/s)."""
+        c, i, act, dt = self.st, self.i, self.act, self.cfg.dt
+        x1 = v / self.radius
+        x2 = m.omega[i]
+        lam = slip_braking(x1, x2)
+        if m.fresh and self.alpha < 1.0:
+            lam = c.lam_f = c.lam_f + self.alpha * (lam - c.lam_f) if c.active else lam
+        if self.law is None or not m.fresh:  # no law, or no new sample: hold (or stay passive)
+            return lam, 0.0
+        wp = self.wheel
+        if c.active:
+            if c.mode == BRAKE and (not m.pedal or v < act.min_speed_mps):
+                c.active = False
+            elif c.mode == SPIN and (m.pedal or lam < 0.2 * wp.spin_target_slip and c.tbc <= 0.0):
+                c.active = False
+        if not c.active:
+            if m.pedal and v > act.min_speed_mps:
+                wheel_acc = (m.rim[i] - c.omega_prev * self.radius) / dt if c.omega_prev else 0.0
+                if lam <= act.slip_fraction * wp.target_slip or wheel_acc < -act.wheel_decel_g * G:
+                    self.law.enter(c, BRAKE, lam, x1, x2, wp.brake_gain_nm_per_bar * m.pressure_bar[i], x2)
+            elif not m.pedal and act.antispin and self.supply_bar > 0 and v >= 0.0:
+                if lam >= act.slip_fraction * wp.spin_target_slip:
+                    self.law.enter(c, SPIN, lam, x1, x2, 0.0, x2)
+        u = 0.0
+        if c.active:
+            braking = c.mode == BRAKE
+            u = self.law.update(c, LawInput(
+                lam=lam,
+                target=wp.target_slip if braking else wp.spin_target_slip,
+                x1=x1,
+                x2=x2,
+                tb_max=wp.brake_gain_nm_per_bar * (m.master_bar if braking else self.supply_bar),
+                radius_m=self.radius,
+                dt=dt,
+                new_edge=new_edge,
+            ))
+        if not (c.active and self.law.updates_omega_prev):
+            c.omega_prev = x2
+        return lam, u
+
+    def target(self) -> float:
+        """The target slip of the wheel's mode (for ABS_DIAG)."""
+        return self.wheel.spin_target_slip if self.st.mode == SPIN else self.wheel.target_slip

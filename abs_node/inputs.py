@@ -1,0 +1,85 @@
+"""The controller's inputs of one cycle as typed measurements, read from the parser.
+
+``Inputs.read`` turns the last good values of the sensor messages into a
+``Measurements`` (speeds, acceleration, pressures, pedal) and says whether the trigger
+frame is new since the last cycle; ``Inputs.edges`` says which wheel's reading is a new
+one (a toothed-wheel sensor holds its value until the next edge, so a bit-identical
+reading where less than about 1.5 edges per period are expected is a repeat).
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from abs_common.wire import Parser
+
+from .config import AbsConfig
+
+G = 9.80665
+SENSORS = ("WHEEL_SPEEDS", "VEHICLE_MOTION", "BRAKE_STATUS")  # the messages the controller reads
+
+
+@dataclass
+class Measurements:
+    fresh: bool  # a new trigger frame came since the last cycle
+    complete: bool  # every sensor message has been received (the fields below are valid)
+    omega: tuple[float, float] = (0.0, 0.0)  # wheel angular speeds, rad/s
+    rim: tuple[float, float] = (0.0, 0.0)  # rim speeds omega * r, m/s
+    accel_mps2: float = 0.0  # longitudinal acceleration, m/s^2 (braking negative)
+    drum_mps: float = 0.0  # the test cell's drum reference speed, m/s
+    pedal: bool = False
+    pressure_bar: tuple[float, float] = (0.0, 0.0)  # brake pressure per wheel (caliper or master)
+    master_bar: float = 0.0
+
+
+class Inputs:
+    def __init__(self, cfg: AbsConfig) -> None:
+        self.trigger = cfg.trigger
+        self.radii = (cfg.front.radius_m, cfg.rear.radius_m)
+        self.caliper = cfg.estimator.pressure_source == "caliper"
+        c = cfg.controller
+        self.edges_per_rev = c.wheel_edges_per_rev
+        self.hold_stale = c.hold_stale
+        self.dt = cfg.dt
+        self.last_updates = 0
+        self.omega_seen = [-1.0, -1.0]  # last wheel-speed values taken
+
+    def read(self, parser: Parser) -> Measurements:
+        trig = parser.state(self.trigger)
+        fresh = trig.updates != self.last_updates
+        self.last_updates = trig.updates
+        ws, vm, bs = (parser.values(n) for n in SENSORS)
+        if not bs:
+            return Measurements(fresh, False)
+        pressure = (bs["CaliperPressure_F"], bs["CaliperPressure_R"]) if self.caliper else (bs["MasterCylPressure"],) * 2
+        if not (ws and vm):
+            return Measurements(fresh, False, pressure_bar=pressure)
+        omega = (ws["WheelSpeed_F"], ws["WheelSpeed_R"])
+        return Measurements(
+            fresh=fresh,
+            complete=True,
+            omega=omega,
+            rim=(omega[0] * self.radii[0], omega[1] * self.radii[1]),
+            accel_mps2=vm["AccelX"] * G,
+            drum_mps=vm["DrumSpeed"],
+            pedal=bool(bs["PedalSwitch"]),
+            pressure_bar=pressure,
+            master_bar=bs["MasterCylPressure"],
+        )
+
+    def edges(self, m: Measurements) -> tuple[bool, bool]:
+        """Per wheel: is this reading a new one? Only on a fresh cycle, which also makes
+        it the reading the next is compared with."""
+        if not m.fresh:
+            return (False, False)
+        out = []
+        for i in range(2):
+            w = m.omega[i]
+            out.append(
+                w != self.omega_seen[i]
+                or self.edges_per_rev * w * self.dt > 1.5 * math.tau
+                or not self.hold_stale
+            )
+            self.omega_seen[i] = w
+        return (out[0], out[1])
