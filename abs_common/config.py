@@ -275,6 +275,13 @@ def deep_merge(base: dict[str, Any], over: dict[str, Any]) -> dict[str, Any]:
     return out
 
 
+def override(obj: T, changes: dict[str, Any], source: str = "override") -> T:
+    """``obj`` (a config object) with ``changes`` merged in (mappings recursively), built and
+    validated again: the one way a loaded config is changed (command-line flags, a replay's
+    clock). Errors name ``source``."""
+    return build(type(obj), deep_merge(to_dict(obj), changes), source)
+
+
 def to_dict(obj: Any) -> Any:
     """Plain data (for JSON reports and for writing a config back)."""
     if dataclasses.is_dataclass(obj):
@@ -302,5 +309,5 @@ def describe_fields(cls: type) -> list[tuple[str, str, str]]:
     return rows
 
 
-__all__ = ["ConfigError", "build", "deep_merge", "describe_fields", "field", "load", "read_yaml", "spec", "to_dict"]
+__all__ = ["ConfigError", "build", "deep_merge", "describe_fields", "field", "load", "override", "read_yaml", "spec", "to_dict"]
 _ = typing  # keep the import for get_type_hints on string annotations

@@ -24,6 +24,7 @@ DBC_NAME = "abs_testcell.dbc"
 
 CRC_SIGNAL = "CRC"
 COUNTER_SIGNAL = "AliveCounter"
+CLOCK_MESSAGE = "SIM_TIME"  # the lock-step clock, sent by the plant only in lock-step
 
 
 def data_dir(kind: str) -> Path:
@@ -212,6 +213,11 @@ class Contract:
             for v in values:
                 if v not in table:
                     raise UserError(f"{where}: {name}.{sig} has no value {v!r} in its value table, which {who} sends", 2)
+
+    def sensor_messages(self) -> tuple[str, ...]:
+        """The sensor frames: what the plant sends and the controller receives, but for the
+        lock-step clock (SIM_TIME), in the DBC's order."""
+        return tuple(m.name for m in self.received_by("ABS") if "PLANT" in m.senders and m.name != CLOCK_MESSAGE)
 
     def sent_by(self, node: str) -> list[MessageSpec]:
         return [m for m in self.messages.values() if node in m.senders]

@@ -7,7 +7,7 @@ from pathlib import Path
 from typing import Any, Literal
 
 from abs_common import config as cfgmod
-from abs_common.config import ConfigError, deep_merge, field
+from abs_common.config import ConfigError, field
 from abs_common.dbc import data_dir
 from abs_common.netcfg import BusConfig, RealtimeConfig, SecurityConfig, WireConfig
 
@@ -151,7 +151,7 @@ def load_abs(path: str | Path | None = None, overrides: dict[str, Any] | None = 
     base = cfgmod.build(AbsConfig, raw, str(p))
     if not overrides:
         return base
-    return cfgmod.build(AbsConfig, deep_merge(raw, overrides), f"{overrides_src or 'overrides'}: controller")
+    return cfgmod.override(base, overrides, f"{overrides_src or 'overrides'}: controller")
 
 
 __all__ = ["AbsConfig", "LAWS", "load_abs", "replace"]

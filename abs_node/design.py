@@ -19,6 +19,8 @@ from __future__ import annotations
 import math
 from functools import lru_cache
 
+import numpy as np
+
 from abs_common.errors import ConfigError
 
 from .config import AbsConfig
@@ -122,3 +124,55 @@ def resolve_kv_dt(cfg: AbsConfig) -> float:
     except ValueError as exc:  # (the optimum lies inside the bound by construction)
         raise ConfigError(str(exc)) from None
     return kv_dt
+
+
+# ---------------------------------------------------------------- the paper's linear loop, on the law's own code
+# lam(k+1) = lam(k) + dt*D2(k) - dt*(b3/x1)*Tb(k), the valve an integrator of gain ga (the
+# torque reaches the commanded value within the period), so beta = (b3*ga)/(b3_hat*ga_hat)
+
+DT = 0.005  # s, the linear loop's period
+X1 = 60.0  # rad/s, vehicle speed as wheel angular speed
+B3_HAT, GA_HAT = 1.4, 20.0  # the law's estimates; the true plant differs by beta in ga
+
+
+def law(kv_dt: float, model: str = "integrator", law_name: str = "robust", k: float = 25.0, phi: float = 0.05,
+        ga_hat: float = GA_HAT) -> SlipLaw:
+    return SlipLaw.from_params(
+        law=law_name, b3_hat=B3_HAT, ga_hat_nm_per_ms=ga_hat, kv=kv_dt / DT, smc_gain=k, boundary_layer=phi,
+        model=model, lag_ms=4.0, dt=DT, measurement_delay=0.0, edges_per_rev=0,
+    )
+
+
+def closed_loop(beta, kv_dt, n=200, e0=1e-6, d_steps=None, target=-0.1, tb_max=1e9, law_name="robust", ga_hat=GA_HAT):
+    """Error sequence lam - lamT of the linear loop. ``d_steps``: change of D2 per period (1/s).
+    A large ``ga_hat`` keeps the duty far from saturation (the loop stays linear)."""
+    ctl = law(kv_dt, law_name=law_name, ga_hat=ga_hat)
+    st = WheelControlState()
+    tb = 800.0
+    ctl.start(st, 0, target, X1, tb)
+    b3 = B3_HAT  # the mismatch is carried by ga
+    ga = beta * ga_hat * 1000.0
+    d = (b3 / X1) * tb
+    lam = target + e0
+    out = []
+    for k in range(n):
+        u = ctl.step(st, lam, target, X1, tb_max, DT)
+        tb = tb + ga * DT * u
+        if d_steps is not None:
+            d += d_steps[k]
+        lam = lam + DT * d - DT * (b3 / X1) * tb
+        out.append(lam - target)
+    return np.asarray(out), st, ctl
+
+
+def diverges(beta, kv_dt):
+    e, _, _ = closed_loop(beta, kv_dt, n=1500, e0=1e-6, ga_hat=1e6)
+    return float(np.abs(e[-100:]).max()) > 1e-6  # a stable loop has decayed far below the initial error
+
+
+def bisect(f, lo, hi, iters=30):
+    """f(lo) stable, f(hi) unstable -> the boundary."""
+    for _ in range(iters):
+        mid = 0.5 * (lo + hi)
+        lo, hi = (mid, hi) if not f(mid) else (lo, mid)
+    return 0.5 * (lo + hi)

@@ -17,7 +17,6 @@ from abs_common.wire import Parser
 from .config import AbsConfig
 
 G = 9.80665
-SENSORS = ("WHEEL_SPEEDS", "VEHICLE_MOTION", "BRAKE_STATUS")  # the messages the controller reads
 
 
 @dataclass
@@ -49,7 +48,7 @@ class Inputs:
         trig = parser.state(self.trigger)
         fresh = trig.updates != self.last_updates
         self.last_updates = trig.updates
-        ws, vm, bs = (parser.values(n) for n in SENSORS)
+        ws, vm, bs = parser.values("WHEEL_SPEEDS"), parser.values("VEHICLE_MOTION"), parser.values("BRAKE_STATUS")
         if not bs:
             return Measurements(fresh, False)
         pressure = (bs["CaliperPressure_F"], bs["CaliperPressure_R"]) if self.caliper else (bs["MasterCylPressure"],) * 2

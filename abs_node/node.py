@@ -26,7 +26,7 @@ from .abscan import READS, STATES, TX, TX_STATUS, WRITES, AbsFrames
 from .config import AbsConfig
 from .controller import WheelController, make_law
 from .estimator import EstimatorState, SpeedEstimator
-from .inputs import SENSORS, Inputs, Measurements
+from .inputs import Inputs, Measurements
 from .supervisor import FAULT_CODES, Link, Supervisor, SupervisorState
 
 log = logging.getLogger(__name__)
@@ -73,17 +73,6 @@ class CycleView:
     passive: bool = True
 
 
-@dataclass
-class CycleView:
-    """What the controller saw and did in the last cycle (for status, logs and tests)."""
-
-    v_est: float = 0.0
-    slip: list[float] = field(default_factory=lambda: [0.0, 0.0])
-    u: list[float] = field(default_factory=lambda: [0.0, 0.0])
-    active: list[bool] = field(default_factory=lambda: [False, False])
-    passive: bool = True
-
-
 class AbsNode:
     """Estimator, slip controllers and supervisor behind the wire contract."""
 
@@ -92,7 +81,8 @@ class AbsNode:
         self.contract = contract or load_contract(cfg.dbc)
         require_contract(self.contract)
         self.e2e = e2e or Profile2(cfg.wire.e2e_backend)
-        rx = list(SENSORS) + (["SIM_TIME"] if cfg.clock == "sim" else [])
+        sensors = self.contract.sensor_messages()
+        rx = list(sensors) + (["SIM_TIME"] if cfg.clock == "sim" else [])
         cycles = {n: self.contract.message(n).effective_cycle_ms(cfg.period_ms) for n in rx}
         w = cfg.wire
         self.parser = Parser(
@@ -115,7 +105,7 @@ class AbsNode:
         self.diag_every = self.contract.message("ABS_DIAG").every_n_periods(cfg.period_ms)
         self.law, self.kv_dt = make_law(cfg)
         self.estimator = SpeedEstimator(cfg)
-        self.supervisor = Supervisor(cfg)
+        self.supervisor = Supervisor(cfg, sensors)
         self.reset()
 
     def reset(self) -> None:
@@ -250,7 +240,7 @@ class AbsNode:
     def _frames(self) -> list[can.Message]:
         """The cycle's frames: ABS_STATUS, every ``diag_every`` cycles ABS_DIAG and
         ABS_TIMING, then VALVE_CMD (and its authenticator)."""
-        out, cfg, sup, view = self.out, self.cfg, self.sup, self.view
+        out, cfg, sup = self.out, self.cfg, self.sup
         frames: list[can.Message] = []
         if self.status_frames:
             frames.append(self._status(sup.state))

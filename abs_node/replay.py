@@ -212,9 +212,9 @@ def replay(
         sim_clock = any(m.arbitration_id == sim_id for m in head)
     clock = "sim" if sim_clock else "wall"
     if cfg.clock != clock:
-        cfg = cfgmod.build(AbsConfig, {**cfgmod.to_dict(cfg), "clock": clock}, "replay")
+        cfg = cfgmod.override(cfg, {"clock": clock}, "replay")
     if cfg.security.authenticate_commands:  # a replay recomputes commands; it signs nothing
-        cfg = cfgmod.build(AbsConfig, {**cfgmod.to_dict(cfg), "security": {}}, "replay")
+        cfg = cfgmod.override(cfg, {"security": {"authenticate_commands": False}}, "replay")
     node = AbsNode(cfg, contract)
     node.status_frames = status_frames
     res = ReplayResult(clock=clock)

@@ -61,7 +61,6 @@ class SupervisorState:
     faults_seen: dict[str, int] = field(default_factory=dict)
 
 
-REQUIRED = ("WHEEL_SPEEDS", "VEHICLE_MOTION", "BRAKE_STATUS")
 TIMEOUT_CODE = {
     "WHEEL_SPEEDS": "WHEEL_SPEED_TIMEOUT",
     "VEHICLE_MOTION": "MOTION_TIMEOUT",
@@ -89,7 +88,8 @@ TX_FAILURE_CYCLES = 3  # consecutive cycles without a command sent that are a TX
 
 
 class Supervisor:
-    def __init__(self, cfg: AbsConfig, required: tuple[str, ...] = REQUIRED) -> None:
+    def __init__(self, cfg: AbsConfig, required: tuple[str, ...]) -> None:
+        """``required``: the sensor messages (``Contract.sensor_messages()``)."""
         self.cfg = cfg
         s = cfg.supervisor
         self.max_acc = s.max_wheel_accel_mps2

@@ -39,7 +39,6 @@ WHEELS = ("front", "rear")
 SUFFIX = ("_F", "_R")
 LOCK_MIN_SPEED = 2.0
 EST_MIN_SPEED = 2.0
-FAULT_STATE = 3  # ABS_STATUS.State FAULT
 
 
 def _hold(t_src: np.ndarray, v_src: np.ndarray, t: np.ndarray, default: float = 0.0) -> np.ndarray:
@@ -95,7 +94,7 @@ def compute(data: LogData, contract: Contract | None = None) -> dict[str, Any]:
     v = tr.get("VehSpeedTrue")
     x = distance(tr)
     phase = tr.get("Phase")
-    braking_idx = np.nonzero(phase == 2)[0]
+    braking_idx = np.nonzero(phase == contract.choices("PLANT_TRUTH", "Phase")["BRAKING"])[0]
     run: dict[str, Any] = {"t_start_s": _num(t[0]), "duration_s": _num(t[-1] - t[0])}
     out["run"] = run
     if len(braking_idx) == 0:  # no stop (e.g. antispin): control metrics over the whole run
@@ -146,7 +145,7 @@ def compute(data: LogData, contract: Contract | None = None) -> dict[str, Any]:
         vt = np.interp(status.t, t, v)
         m = (status.t >= t_p) & (status.t <= t[k1]) & (vt >= EST_MIN_SPEED)
         # in FAULT the estimate steers nothing (valves passive): it is not scored there
-        in_fault = status.get("State") == FAULT_STATE
+        in_fault = status.get("State") == contract.choices("ABS_STATUS", "State")["FAULT"]
         if np.any(m & ~in_fault):
             e = status.get("VehSpeedEst")[m & ~in_fault] - vt[m & ~in_fault]
             out["speed_estimate"] = {
@@ -256,6 +255,15 @@ def write_json(metrics: dict[str, Any], path: str | Path) -> None:
     Path(path).write_text(json.dumps(metrics, indent=2, sort_keys=False) + "\n", encoding="utf-8")
 
 
+def controller_of(run_dir: Path) -> dict[str, Any] | None:
+    """The law and its resolved gain, from the controller's summary of a run (if there)."""
+    try:
+        s = json.loads((run_dir / "abs_node.summary.json").read_text(encoding="utf-8"))
+    except (OSError, ValueError):
+        return None
+    return {"law": s.get("law"), "kv_dt": s.get("kv_dt")}
+
+
 def write_invalid(path: str | Path, scenario: str, failure: str, problems: list[str]) -> None:
     """The report of a run that must not be read for figures: why, and no metrics."""
     write_json({"scenario": scenario, "valid": False, "failure": failure, "problems": problems}, path)
@@ -290,6 +298,9 @@ def table(metrics: dict[str, Any]) -> str:
     def f(v: Any, fmt: str = "{:.3f}") -> str:
         return "-" if v is None else fmt.format(v)
 
+    ctl = metrics.get("controller")
+    if ctl:
+        lines.append(f"controller          {ctl.get('law')} law" + (f", kv*dt {ctl['kv_dt']:.4g}" if ctl.get("kv_dt") is not None else ""))
     lines.append(f"stopping distance   {f(r.get('stopping_distance_m'), '{:.2f} m')}   time {f(r.get('stopping_time_s'), '{:.2f} s')}   from {f(r.get('initial_speed_mps'), '{:.2f} m/s')}")
     lines.append(f"ideal (oracle)      {f(r.get('ideal_stopping_distance_m'), '{:.2f} m')}   efficiency full stop {f(r.get('efficiency_full'))}")
     lines.append(f"0.8-0.1 v0 window   {f(r.get('window_distance_m'), '{:.2f} m')}   ideal {f(r.get('ideal_window_distance_m'), '{:.2f} m')}   efficiency {f(r.get('efficiency'))}")
@@ -322,7 +333,7 @@ def plot(data: LogData, path: str | Path, title: str = "") -> None:
 
     tr = tw = data["PLANT_TRUTH"]
     phase = tr.get("Phase")
-    b = np.nonzero(phase == 2)[0]
+    b = np.nonzero(phase == load_contract().choices("PLANT_TRUTH", "Phase")["BRAKING"])[0]
     t_ref = tr.t[b[0]] if len(b) else tr.t[0]
     stop = np.nonzero((np.arange(len(tr.t)) > (b[0] if len(b) else 0)) & (tr.get("VehSpeedTrue") <= 0))[0]
     t_end = tr.t[stop[0]] + 0.3 if len(stop) else tr.t[-1]

@@ -36,6 +36,7 @@ from abs_common.errors import ConfigError, UserError, sigterm_as_interrupt
 from abs_node.config import AbsConfig, default_abs_path
 from abs_node.node import require_contract as abs_require
 from plant_node.config import PlantConfig, default_plant_path, load_scenario
+from plant_node.plantcan import WIRE_FAULTS
 from plant_node.plantcan import require_contract as plant_require
 
 from . import verdict
@@ -131,7 +132,7 @@ def check_scenario(scenario: Any, spath: Path, contract: Contract) -> None:
     """What a scenario names must exist: a wire fault's message, an expected fault code."""
     plant_msgs = [m.name for m in contract.sent_by("PLANT")]
     for i, f in enumerate(scenario.faults):
-        if f.kind in ("frames_stopped", "crc_corrupt", "counter_frozen", "counter_jump", "wrong_dlc"):
+        if f.kind in WIRE_FAULTS:
             if f.message not in ("sensors", "all") and f.message not in plant_msgs:
                 raise ConfigError(
                     f"{spath}: faults[{i}].message: {f.message!r} is no message the plant sends "

@@ -36,7 +36,6 @@ from abs_common.dbc import Contract
 from abs_common.logs import LogData
 
 WIRE_FAULTS = ("frames_stopped", "counter_frozen", "counter_jump")  # the faults that change counter sequences
-SENSORS = ("WHEEL_SPEEDS", "VEHICLE_MOTION", "BRAKE_STATUS")
 MARGIN_S = 0.05  # a fault window is widened by this on each side (a cycle's frames straddle its edge)
 
 
@@ -107,7 +106,7 @@ class Expectations:
             t1 = t0 + float(f.duration_s) if f.duration_s is not None else end
             if f.kind in WIRE_FAULTS:
                 if f.message == "sensors":
-                    names: Iterable[str] = SENSORS
+                    names: Iterable[str] = contract.sensor_messages()
                 elif f.message == "all":
                     names = [m.name for m in contract.sent_by("PLANT") if m.name != "SIM_TIME"]
                 else:
@@ -189,7 +188,8 @@ def check(
         problems.append("no ABS_STATUS frames in the log: the controller did not run")
         return problems
     states = status.get("State")
-    if not np.any((states == 1) | (states == 2)) and not np.any(states == 3):
+    st = contract.choices("ABS_STATUS", "State")
+    if not np.any(np.isin(states, [st["READY"], st["ACTIVE"], st["FAULT"]])):
         problems.append(f"the controller never left INIT ({_rejected_text(data)})")
     # ---- faults
     names = contract.message("ABS_STATUS").signals["FaultCode"].choices

@@ -13,21 +13,19 @@ from __future__ import annotations
 import argparse
 import gc
 import json
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import numpy as np  # noqa: E402
+import numpy as np
 
-from abs_common.dbc import load_contract  # noqa: E402
-from abs_common.e2e import Profile2, available_backends  # noqa: E402
-from abs_node.config import load_abs  # noqa: E402
-from abs_node.node import AbsNode  # noqa: E402
-from abs_testcell.inproc import run_inproc  # noqa: E402
-from abs_common.logs import iter_log  # noqa: E402
+from abs_common.dbc import load_contract
+from abs_common.e2e import Profile2, available_backends
+from abs_node.config import load_abs
+from abs_node.node import AbsNode
+from abs_testcell.inproc import run_inproc
+from abs_common.logs import iter_log
 
 RX = {0x100, 0x110, 0x120}
 

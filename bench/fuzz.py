@@ -15,13 +15,11 @@ import argparse
 import json
 import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from hypothesis import HealthCheck, given, settings  # noqa: E402
+from hypothesis import HealthCheck, given, settings
 
-from abs_testcell.fuzz import FuzzResult, check_plan, plans  # noqa: E402
+from abs_testcell.fuzz import FuzzResult, check_plan, plans
 
 
 def main() -> int:

@@ -14,16 +14,13 @@ import json
 import multiprocessing as mp
 import os
 import platform
-import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from abs_common import config as cfgmod  # noqa: E402
-from plant_node import core  # noqa: E402
-from plant_node.config import PlantConfig, Scenario  # noqa: E402
-from plant_node.batch import simulate  # noqa: E402
+from abs_common import config as cfgmod
+from plant_node import core
+from plant_node.config import PlantConfig, Scenario
+from plant_node.batch import simulate
 
 SCEN = {"pedal": {"apply_at_s": 0.5, "ramp_s": 0.05}, "duration_s": 10.0}
 

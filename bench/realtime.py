@@ -10,16 +10,14 @@ from __future__ import annotations
 import argparse
 import json
 import re
-import sys
 import tempfile
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from abs_common.bus import add_bus_arguments, spec_from_args  # noqa: E402
-from abs_testcell import report  # noqa: E402
-from abs_common.logs import read_log  # noqa: E402
-from abs_testcell.runner import run_scenario  # noqa: E402
+from abs_common.bus import add_bus_arguments, spec_from_args
+from abs_testcell import report
+from abs_common.logs import read_log
+from abs_testcell.runner import run_scenario
 
 
 def main() -> None:

@@ -11,20 +11,18 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import tempfile
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import can  # noqa: E402
+import can
 
-from abs_common.dbc import load_contract  # noqa: E402
-from abs_node.config import load_abs  # noqa: E402
-from abs_node.replay import replay  # noqa: E402
-from abs_testcell.inproc import run_inproc  # noqa: E402
-from abs_common.logs import iter_log  # noqa: E402
+from abs_common.dbc import load_contract
+from abs_node.config import load_abs
+from abs_node.replay import replay
+from abs_testcell.inproc import run_inproc
+from abs_common.logs import iter_log
 
 
 def long_log(src: Path, dst: Path, repeat: int) -> int:

@@ -20,14 +20,13 @@ import sys
 import timeit
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import can  # noqa: E402
-import numpy as np  # noqa: E402
+import can
+import numpy as np
 
-from abs_common.busload import bus_load  # noqa: E402
-from abs_common.dbc import load_contract  # noqa: E402
-from abs_common.secoc import FreshnessStore, Signer, Verifier  # noqa: E402
+from abs_common.busload import bus_load
+from abs_common.dbc import load_contract
+from abs_common.secoc import FreshnessStore, Signer, Verifier
 
 ROOT = Path(__file__).resolve().parents[1]
 

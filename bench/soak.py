@@ -24,13 +24,12 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-import can  # noqa: E402
-import numpy as np  # noqa: E402
+import can
+import numpy as np
 
-from abs_common.dbc import load_contract  # noqa: E402
-from abs_common.logs import read_log  # noqa: E402
+from abs_common.dbc import load_contract
+from abs_common.logs import read_log
 
 ROOT = Path(__file__).resolve().parents[1]
 

@@ -1,6 +1,6 @@
 """The stability boundaries of the paper's loop, found on the controller's own code.
 
-Bisection on a linear discrete plant (see tests/test_controller.py): the beta at which
+Bisection on the paper's linear discrete plant (``abs_node.design.closed_loop``): the beta at which
 the loop goes unstable for a small gain (Eq. 13a: 2), and the kv*dt at which it goes
 unstable for several beta (Eq. 13b: 2 (2 - beta)/beta). Prints JSON.
 """
@@ -8,13 +8,9 @@ unstable for several beta (Eq. 13b: 2 (2 - beta)/beta). Prints JSON.
 from __future__ import annotations
 
 import json
-import sys
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
-
-from abs_node.stability import eq13b_bound  # noqa: E402
-from tests.test_controller import bisect, diverges  # noqa: E402
+from abs_node.design import bisect, diverges
+from abs_node.stability import eq13b_bound
 
 
 def main() -> None:

@@ -216,22 +216,7 @@ FAULT_KINDS = (
 
 @dataclass(frozen=True)
 class FaultConfig:
-    kind: Literal[
-        "wheel_dropout",
-        "wheel_stuck",
-        "wheel_spike",
-        "wheel_quality",
-        "accel_stuck",
-        "accel_bias_jump",
-        "accel_quality",
-        "frames_stopped",
-        "crc_corrupt",
-        "counter_frozen",
-        "counter_jump",
-        "wrong_dlc",
-        "command_loss",
-        "bus_error",
-    ]
+    kind: Literal[FAULT_KINDS]  # one of FAULT_KINDS
     at_s: float = field(ge=0)
     duration_s: float | None = field(None, gt=0, doc="default: until the end of the run")
     wheel: Literal["front", "rear"] = "front"

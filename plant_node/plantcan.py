@@ -25,7 +25,6 @@ from .sensors import Sensors
 
 # the cyclic frames in send order within a cycle: truth and oracle first, the trigger last
 SCHEDULE = ("PLANT_INFO", "PLANT_STATE", "PLANT_TRUTH", "BRAKE_STATUS", "VEHICLE_MOTION", "WHEEL_SPEEDS")
-SENSOR_FRAMES = ("BRAKE_STATUS", "VEHICLE_MOTION", "WHEEL_SPEEDS")
 TX = (*SCHEDULE, "SIM_TIME")
 WIRE_FAULTS = ("frames_stopped", "crc_corrupt", "counter_frozen", "counter_jump", "wrong_dlc")
 # what the plant fills in and reads (checked against a DBC when it loads)
@@ -67,9 +66,9 @@ def command(sig: dict[str, float]) -> ValveCommand:
     )
 
 
-def _applies(target: str, name: str) -> bool:
+def _applies(target: str, name: str, sensors: tuple[str, ...]) -> bool:
     if target == "sensors":
-        return name in SENSOR_FRAMES
+        return name in sensors
     if target == "all":
         return name != "SIM_TIME"
     return target == name
@@ -83,6 +82,7 @@ class PlantFrames:
         self.lockstep = lockstep
         period = cell.scenario.period_ms
         self.every = {n: contract.message(n).every_n_periods(period) for n in SCHEDULE}
+        self.sensor_names = contract.sensor_messages()
         self._frozen: dict[str, int] = {}
         self._errors_sent: set[int] = set()
 
@@ -133,7 +133,7 @@ class PlantFrames:
                 out.append(error_frame(f.conditions))
         for name in names:
             sig = self.signals(name)
-            msg = self._encode(name, sig, [f for f in faults if f.kind in WIRE_FAULTS and _applies(f.message, name)])
+            msg = self._encode(name, sig, [f for f in faults if f.kind in WIRE_FAULTS and _applies(f.message, name, self.sensor_names)])
             if msg is not None:
                 out.append(msg)
         return out

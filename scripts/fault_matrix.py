@@ -15,9 +15,8 @@ import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from abs_testcell import faultmatrix as fm  # noqa: E402
+from abs_testcell import faultmatrix as fm
 
 
 def main() -> int:

@@ -15,12 +15,11 @@ import sys
 import tempfile
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[1]))
 
-from abs_testcell import report  # noqa: E402
-from abs_testcell.compare import run_compare  # noqa: E402
-from abs_testcell.inproc import run_inproc  # noqa: E402
-from abs_common.logs import read_log  # noqa: E402
+from abs_testcell import report
+from abs_testcell.compare import run_compare
+from abs_testcell.inproc import run_inproc
+from abs_common.logs import read_log
 
 FIGURES = {
     "fig5_dry_slip010": "Fig. 5: dry drum, target slip 0.1",

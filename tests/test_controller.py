@@ -11,43 +11,11 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
-from abs_node.control import SlipLaw, WheelControlState
+from abs_node.control import WheelControlState
 from abs_node.design import error_sum, optimal_kv_dt
 from abs_node.stability import eq13b_bound, eq15_kv_dt
 
-DT = 0.005
-X1 = 60.0
-B3_HAT, GA_HAT = 1.4, 20.0
-
-
-def law(kv_dt: float, model: str = "integrator", law_name: str = "robust", k: float = 25.0, phi: float = 0.05,
-        ga_hat: float = GA_HAT) -> SlipLaw:
-    return SlipLaw.from_params(
-        law=law_name, b3_hat=B3_HAT, ga_hat_nm_per_ms=ga_hat, kv=kv_dt / DT, smc_gain=k, boundary_layer=phi,
-        model=model, lag_ms=4.0, dt=DT, measurement_delay=0.0, edges_per_rev=0,
-    )
-
-
-def closed_loop(beta, kv_dt, n=200, e0=1e-6, d_steps=None, target=-0.1, tb_max=1e9, law_name="robust", ga_hat=GA_HAT):
-    """Error sequence lam - lamT of the linear loop. ``d_steps``: change of D2 per period (1/s).
-    A large ``ga_hat`` keeps the duty far from saturation (the loop stays linear)."""
-    ctl = law(kv_dt, law_name=law_name, ga_hat=ga_hat)
-    st = WheelControlState()
-    tb = 800.0
-    ctl.start(st, 0, target, X1, tb)
-    b3 = B3_HAT  # the mismatch is carried by ga
-    ga = beta * ga_hat * 1000.0
-    d = (b3 / X1) * tb
-    lam = target + e0
-    out = []
-    for k in range(n):
-        u = ctl.step(st, lam, target, X1, tb_max, DT)
-        tb = tb + ga * DT * u
-        if d_steps is not None:
-            d += d_steps[k]
-        lam = lam + DT * d - DT * (b3 / X1) * tb
-        out.append(lam - target)
-    return np.array(out), st, ctl
+from abs_node.design import B3_HAT, DT, GA_HAT, X1, bisect, closed_loop, diverges, law  # noqa: E402,F401
 
 
 def fitted_poles(e):
@@ -63,19 +31,6 @@ def test_simulated_poles_match_eq12(beta, kv_dt):
     e = e[:25]
     expected = np.sort_complex(np.roots([1.0, -((2 - beta) - kv_dt * beta), 1 - beta]))
     assert np.allclose(fitted_poles(e), expected, atol=1e-4), (fitted_poles(e), expected)
-
-
-def diverges(beta, kv_dt):
-    e, _, _ = closed_loop(beta, kv_dt, n=1500, e0=1e-6, ga_hat=1e6)
-    return np.abs(e[-100:]).max() > 1e-6  # a stable loop has decayed far below the initial error
-
-
-def bisect(f, lo, hi, iters=30):
-    """f(lo) stable, f(hi) unstable -> the boundary."""
-    for _ in range(iters):
-        mid = 0.5 * (lo + hi)
-        lo, hi = (mid, hi) if not f(mid) else (lo, mid)
-    return 0.5 * (lo + hi)
 
 
 def test_stability_boundary_beta_2():

@@ -86,7 +86,7 @@ def _do(args: argparse.Namespace) -> int:
     if smap is not None and smap.cfg.period_ms != cfg.period_ms:  # the foreign trigger frame sets the period
         from abs_common import config as cfgmod
 
-        cfg = cfgmod.build(type(cfg), {**cfgmod.to_dict(cfg), "period_ms": smap.cfg.period_ms}, f"{args.map}: period_ms")
+        cfg = cfgmod.override(cfg, {"period_ms": smap.cfg.period_ms}, f"{args.map}: period_ms")
     worst = 0
     for path, out in zip(args.logs, _out_dirs(args.out, args.logs)):
         worst = max(worst, _replay_one(Path(path), out, args, cfg, contract, smap))

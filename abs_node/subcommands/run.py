@@ -58,6 +58,7 @@ def _do(args: argparse.Namespace) -> int:
     write_summary(args.summary, {
         "node": "abs-node",
         "law": cfg.controller.law,
+        "kv_dt": node.kv_dt,  # the gain the law runs with (resolved from kv_dt: optimal)
         "clock": cfg.clock,
         "bus": why,
         "cycles": st.cycles,
@@ -76,8 +77,9 @@ def _do(args: argparse.Namespace) -> int:
         "realtime": rt_report.line(),
     })
     if not args.quiet:
+        gain = f" (kv*dt {node.kv_dt:.4g})" if node.kv_dt is not None else ""
         print(
-            f"abs-node: {cfg.controller.law} law, {cfg.clock} clock on {why}; {st.cycles} cycles "
+            f"abs-node: {cfg.controller.law} law{gain}, {cfg.clock} clock on {why}; {st.cycles} cycles "
             f"on trigger frames and {st.watchdog_steps} watchdog steps, state {node.sup.state}"
             f"{' ' + node.sup.fault if node.sup.state == 'FAULT' else ''}, "
             f"max cycle {tm.max_cycle_us:.0f} us, {tm.late_cycles} late, "

@@ -52,6 +52,7 @@ def _do(args: argparse.Namespace) -> int:
         return 1
     metrics = report.compute(data)
     metrics["valid"] = True
+    metrics["controller"] = report.controller_of(Path(args.log).parent)
     report.write_json(metrics, out / "report.json")
     if not args.no_plot:
         report.plot_or_note(data, out / "report.png", title=Path(args.log).name)

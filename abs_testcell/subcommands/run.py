@@ -4,7 +4,6 @@ from __future__ import annotations
 
 import argparse
 import sys
-from pathlib import Path
 
 from abs_common.bus import add_bus_arguments, spec_from_args
 from abs_common.cli import add_realtime_arguments, output_dir, parse_cpu, realtime_flags_given, subcommand
@@ -90,6 +89,7 @@ def _do(args: argparse.Namespace) -> int:
     metrics = report.compute(res.data)
     metrics["scenario"] = args.scenario
     metrics["valid"] = True
+    metrics["controller"] = report.controller_of(out)
     report.write_json(metrics, out / "report.json")
     if not args.no_plot:
         report.plot_or_note(res.data, out / "report.png", title=f"{args.scenario}")

@@ -53,8 +53,7 @@ def _do(args: argparse.Namespace) -> int:
     plant = load_plant(args.config, scenario, str(spath))
     rt = realtime_overrides(args)
     if rt:
-        merged = {**cfgmod.to_dict(plant.realtime), **rt}
-        plant = cfgmod.build(type(plant), {**cfgmod.to_dict(plant), "realtime": merged}, "command line")
+        plant = cfgmod.override(plant, {"realtime": rt}, "command line")
     node = PlantNode(plant, scenario, lockstep=not args.realtime)
     stop = stop_on_signals()
     bus, why = open_bus(spec_from_args(args).merged(plant.bus.spec()), default_bitrate=node.contract.bitrate)

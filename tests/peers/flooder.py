@@ -5,15 +5,12 @@ from __future__ import annotations
 
 import argparse
 import os
-import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-import can  # noqa: E402
+import can
 
-from abs_common.bus import add_bus_arguments, open_bus, spec_from_args  # noqa: E402
+from abs_common.bus import add_bus_arguments, open_bus, spec_from_args
 
 
 def main() -> None:

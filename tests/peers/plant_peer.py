@@ -9,15 +9,13 @@ from __future__ import annotations
 
 import argparse
 import json
-import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-from abs_common.bus import add_bus_arguments, open_bus, spec_from_args  # noqa: E402
-from abs_common.dbc import load_contract  # noqa: E402
-from abs_common.wire import OK, Encoder, Parser  # noqa: E402
+from abs_common.bus import add_bus_arguments, open_bus, spec_from_args
+from abs_common.dbc import load_contract
+from abs_common.wire import OK, Encoder, Parser
 
 
 def main() -> None:

@@ -6,17 +6,14 @@
 from __future__ import annotations
 
 import argparse
-import sys
 import time
-from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parents[2]))
 
-import can  # noqa: E402
+import can
 
-from abs_common.bus import add_bus_arguments, open_bus, spec_from_args  # noqa: E402
-from abs_common.dbc import load_contract  # noqa: E402
-from abs_common.e2e import Profile2  # noqa: E402
+from abs_common.bus import add_bus_arguments, open_bus, spec_from_args
+from abs_common.dbc import load_contract
+from abs_common.e2e import Profile2
 
 
 def main() -> None:
