@@ -177,3 +177,15 @@ def main_of(prog: str, description: str | None, modules: tuple[Any, ...], argv: 
         return int(args.func(args) or 0)
 
     run_cli(_main, argv)
+
+
+def command(prog: str, description: str | None, modules: tuple[Any, ...]) -> tuple[Any, Any]:
+    """``(main, build_parser)`` of one of the project's commands (its console script)."""
+
+    def main(argv: list[str] | None = None) -> None:
+        main_of(prog, description, modules, argv)
+
+    def parser() -> argparse.ArgumentParser:
+        return build_parser(prog, description, modules)
+
+    return main, parser

@@ -175,7 +175,7 @@ class AbsNode:
         ctl, view, sup = self.ctl, self.view, self.sup
         braking = (ctl[0].active or m.pressure_bar[0] > 2.0, ctl[1].active or m.pressure_bar[1] > 2.0)
         released = (ctl[0].active and ctl[0].u < -0.5, ctl[1].active and ctl[1].u < -0.5)
-        link = Link(self.bus_state == 3, self.foreign_frames, self.tx_fail_streak)
+        link = Link(BUS_STATES[self.bus_state] == "BUS_OFF", self.foreign_frames, self.tx_fail_streak)
         self.supervisor.check(sup, self.parser, now_ns, m.fresh, view.v_est, braking, released, self.timing.last_late, self.cfg.dt, link)
         if sup.state in ("INIT", "FAULT") or not m.complete:
             for w in self.wheels:

@@ -21,7 +21,7 @@ make_vcan() {
 
 if have_vcan || { make_vcan && have_vcan; }; then
   echo "vcan-tests: vcan0 available here, running directly" >&2
-  "$PY" -m pytest $(grep -l "mark.vcan" tests/test_*.py) -m vcan ${VCAN_K:+-k "$VCAN_K"} -p no:cacheprovider --junitxml="$RES/junit.xml" || true
+  "$PY" -m pytest $(grep -rl --include="test_*.py" "mark.vcan" tests) -m vcan ${VCAN_K:+-k "$VCAN_K"} -p no:cacheprovider --junitxml="$RES/junit.xml" || true
 else
   echo "vcan-tests: no vcan here; running them inside a virtme-ng VM" >&2
   need=()

@@ -14,7 +14,7 @@ cd "$ROOT"
 # compile the emulator's numba kernels once into the shared cache (about a minute in this
 # emulated guest), so that the nodes the tests start load them instead of compiling
 "$ROOT/.venv/bin/python" -c "from plant_node import core; core.warm_up()" > "$RES/warmup.out" 2>&1
-FILES=$(grep -l "mark.vcan" tests/test_*.py)
+FILES=$(grep -rl --include="test_*.py" "mark.vcan" tests)
 "$ROOT/.venv/bin/python" -m pytest $FILES -m vcan ${FILTER:+-k "$FILTER"} -p no:cacheprovider --basetemp="$RES/tmp/pytest" \
   --junitxml="$RES/junit.xml" -q > "$RES/pytest.out" 2>&1
 echo $? > "$RES/rc"

@@ -16,7 +16,7 @@ import pytest
 
 from abs_node.config import load_abs
 
-from .conftest import ROOT
+from ..conftest import ROOT
 
 DEPLOY = ROOT / "deploy"
 ENV = Path(sys.executable).parent.parent  # the environment the tests run in has abs-node installed

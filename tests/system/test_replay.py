@@ -16,7 +16,7 @@ import pytest
 
 from abs_testcell.inproc import run_inproc
 
-from .conftest import ROOT, run_py
+from ..conftest import ROOT, run_py
 
 DATA = ROOT / "tests" / "data"
 
@@ -180,6 +180,7 @@ def drive_node(tmp_path, lockstep_run, busargs, monitor_args, node_args=()):
         for _ in range(600):
             if ready.exists():
                 break
+            assert node.poll() is None, f"abs-node exited ({node.returncode}): {node.stderr.read()[-1500:]}"
             time.sleep(0.1)
         time.sleep(1.0)
         # only the plant's frames: the node under test makes its own commands
@@ -241,7 +242,7 @@ def test_to_bus_drives_a_running_node_vcan(tmp_path, lockstep_run, vcan):
         # trip on scheduling gaps alone. This test is about the SocketCAN path of --to-bus;
         # real-time input timing is checked on the host (the udp test above).
         cfg = tmp_path / "slow_guest.yaml"
-        cfg.write_text("wire:\n  timeout_cycles: 100\n  max_fail: 50\ndeadline_ms: 50\n")
+        cfg.write_text("wire:\n  timeout_cycles: 100\n  max_fail: 50\nsupervisor:\n  overrun_cycles: 1000000\n")
         node_args = [*rcv, "--config", str(cfg)]
     res = drive_node(tmp_path, lockstep_run, args, ["-i", "socketcan", "-c", vcan, *rcv], node_args)
     assert f"receive buffer {8 << 20} bytes" in (tmp_path / "ready").read_text()

@@ -13,28 +13,14 @@ import pytest
 from abs_testcell.inproc import run_inproc
 from abs_common.logs import read_log
 from abs_testcell import report
+from abs_testcell.faultmatrix import FAULTS
 
 T_FAULT = 2.3
 PERIOD = 0.005
 
-CASES = [
-    # kind, extra fault keys, expected code, periods allowed
-    ("frames_stopped", {"message": "sensors"}, "WHEEL_SPEED_TIMEOUT", 3),
-    ("frames_stopped", {"message": "VEHICLE_MOTION"}, "MOTION_TIMEOUT", 3),
-    ("frames_stopped", {"message": "BRAKE_STATUS"}, "BRAKE_STATUS_TIMEOUT", 3),
-    ("crc_corrupt", {"message": "WHEEL_SPEEDS"}, "E2E_CRC", 3),
-    ("crc_corrupt", {"message": "VEHICLE_MOTION"}, "E2E_CRC", 3),
-    ("counter_frozen", {"message": "WHEEL_SPEEDS"}, "E2E_COUNTER", 3),
-    ("counter_jump", {"message": "BRAKE_STATUS"}, "E2E_COUNTER", 3),
-    ("wrong_dlc", {"message": "WHEEL_SPEEDS"}, "WRONG_DLC", 3),
-    ("wheel_quality", {"wheel": "rear"}, "WHEEL_SPEED_QUALITY", 3),
-    ("accel_quality", {}, "ACCEL_QUALITY", 3),
-    ("wheel_spike", {"wheel": "front", "value": 30.0}, "WHEEL_SPEED_IMPLAUSIBLE", 3),
-    ("wheel_dropout", {"wheel": "front"}, "WHEEL_SPEED_IMPLAUSIBLE", 3),
-    ("wheel_stuck", {"wheel": "rear"}, "WHEEL_SPEED_STUCK", 6),  # 5 identical readings in a row
-    ("accel_bias_jump", {"value": 3.0}, "ACCEL_OUT_OF_RANGE", 3),
-    ("accel_stuck", {}, "ACCEL_STUCK", 11),  # a frozen reading shows only by repeating (10 in a row)
-]
+# the fault catalogue (abs_testcell.faultmatrix.FAULTS): each fault the controller itself
+# detects from its inputs, injected at 2.3 s while ABS control is active
+CASES = [f for f in FAULTS if f.kind not in ("command_loss", "bus_error")]
 
 
 def fault_run(tmp_path, kind, extra):
@@ -64,13 +50,13 @@ def reaction(data):
     return t_pass - T_FAULT, int(st.get("State")[k]), int(st.get("FaultCode")[k])
 
 
-@pytest.mark.parametrize("kind,extra,code,periods", CASES, ids=[f"{c[0]}-{c[2]}" for c in CASES])
-def test_fault_reaches_passive_in_time(tmp_path, contract, kind, extra, code, periods):
-    data = fault_run(tmp_path, kind, extra)
-    latency, state, fault = reaction(data)
-    assert latency <= periods * PERIOD + 1e-3, latency
+@pytest.mark.parametrize("fault", CASES, ids=[f.name for f in CASES])
+def test_fault_reaches_passive_in_time(tmp_path, contract, fault):
+    data = fault_run(tmp_path, fault.kind, fault.extra)
+    latency, state, code = reaction(data)
+    assert latency <= fault.periods * PERIOD + 1e-3, latency
     assert contract.choice_name("ABS_STATUS", "State", state) == "FAULT"
-    assert contract.choice_name("ABS_STATUS", "FaultCode", fault) == code
+    assert contract.choice_name("ABS_STATUS", "FaultCode", code) in fault.codes
     # no command ever outside its limits
     cmd = data["VALVE_CMD"]
     for sig in ("ApplyDuty_F", "ReleaseDuty_F", "ApplyDuty_R", "ReleaseDuty_R"):

@@ -32,7 +32,7 @@ from plant_node.config import PlantConfig
 from abs_testcell.lockstep import Lockstep
 from plant_node.node import PlantNode
 
-from .conftest import ROOT, run_py
+from ..conftest import ROOT, run_py
 
 KEY_HEX = "4f1c9a0b7d2e83f6a5c4b3d2e1f00718"
 

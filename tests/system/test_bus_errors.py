@@ -27,7 +27,7 @@ from abs_node.node import AbsNode
 from abs_testcell.inproc import run_inproc
 from abs_common.logs import iter_log, read_log
 
-from .conftest import ROOT, run_py
+from ..conftest import ROOT, run_py
 
 FAULT, READY, ACTIVE = 3, 1, 2
 PERIOD = 0.005
@@ -338,7 +338,7 @@ def test_enobufs_and_link_down_on_vcan(tmp_path, vcan, contract):
     cfg = tmp_path / "abs.yaml"
     # generous timeouts and deadline: the VM is emulated (about ten times slower) and the
     # sensor feeder is a Python thread; this test is about send failures, not timing
-    cfg.write_text("deadline_ms: 40\nwire: {timeout_cycles: 20}\nsupervisor: {recovery: auto, recovery_s: 0.3}\n")
+    cfg.write_text("wire: {timeout_cycles: 20}\nsupervisor: {recovery: auto, recovery_s: 0.3, overrun_cycles: 1000000}\n")
     ready = tmp_path / "ready"
     node = subprocess.Popen(
         [sys.executable, "-m", "abs_node.cli", "run", "--config", str(cfg), "-i", "socketcan", "-c", vcan, "--ready-file", str(ready)],
@@ -372,6 +372,7 @@ def test_enobufs_and_link_down_on_vcan(tmp_path, vcan, contract):
         for _ in range(600):
             if ready.exists():
                 break
+            assert node.poll() is None, f"abs-node exited ({node.returncode}): {node.stderr.read()[-1500:]}"
             time.sleep(0.1)
         th.start()
         _watch(bus, "READY", is_state("READY"), 60, contract)

@@ -16,7 +16,7 @@ import pytest
 from abs_common.bus import BusSpec, open_bus
 from abs_testcell import faultmatrix as fm
 
-from .conftest import ROOT
+from ..conftest import ROOT
 
 PERIOD = 0.005
 

@@ -21,7 +21,7 @@ from typing import Callable
 
 import pytest
 
-from .conftest import ROOT
+from ..conftest import ROOT
 
 MODULE = {"abs-testcell": "abs_testcell.cli", "abs-node": "abs_node.cli", "plant-node": "plant_node.cli"}
 

@@ -13,7 +13,7 @@ import numpy as np
 from abs_common.bus import BusSpec, open_bus
 from abs_common.logs import read_log
 
-from .conftest import ROOT
+from ..conftest import ROOT
 
 
 def test_flood_on_udp_multicast_keeps_deadlines_or_fails_safe_and_recovers(tmp_path, udp_port, contract):

@@ -12,7 +12,7 @@ import pytest
 from abs_common.busload import bus_load, frame_bits
 from abs_common.wire import Encoder, Parser
 
-from .conftest import ROOT
+from ..conftest import ROOT
 
 DBC = ROOT / "dbc" / "abs_testcell.dbc"
 

@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from .conftest import PEERS, ROOT
+from ..conftest import PEERS, ROOT
 
 
 def run_plant(tmp_path, interface, channel, port=None, realtime=False, hold=150):

@@ -14,7 +14,7 @@ import pytest
 
 from abs_common.logs import LOCKSTEP_EPOCH_S, iter_log
 
-from .conftest import run_py
+from ..conftest import run_py
 
 FORMATS = ("log", "asc", "blf", "trc", "csv", "mf4", "log.gz")
 

@@ -10,7 +10,7 @@ import pytest
 from abs_common.logs import read_log
 from abs_testcell.report import compute
 
-from .conftest import run_py
+from ..conftest import run_py
 
 
 def run(tmp_path, scenario, *bus):
@@ -96,7 +96,7 @@ def test_estimator_goal_with_bias_and_noise(tmp_path):
     stays within 1 % of the true speed down to 2 m/s (seeds 1 to 3)."""
     from abs_testcell.inproc import run_inproc
 
-    from .conftest import ROOT
+    from ..conftest import ROOT
 
     base = tmp_path / "b.yaml"
     text = (ROOT / "configs" / "scenarios" / "accel_bias.yaml").read_text()
@@ -115,7 +115,7 @@ def test_abs_node_sigterm_sends_passive_and_exits_0(tmp_path, udp_port):
 
     from abs_common.bus import BusSpec, open_bus
 
-    from .conftest import ROOT
+    from ..conftest import ROOT
 
     ready = tmp_path / "ready"
     bus, _ = open_bus(BusSpec("udp_multicast", "239.74.163.2", None, {"port": udp_port}))
@@ -153,7 +153,7 @@ def test_a_controller_that_dies_mid_run_ends_the_run_as_a_failure(tmp_path, udp_
     import sys
     import time
 
-    from .conftest import ROOT
+    from ..conftest import ROOT
 
     scen = tmp_path / "long.yaml"
     scen.write_text((ROOT / "configs/scenarios/realtime_10s.yaml").read_text().replace("duration_s: 10.0", "duration_s: 300"))

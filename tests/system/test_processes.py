@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from .conftest import PEERS, ROOT
+from ..conftest import PEERS, ROOT
 
 
 def exchange(tmp_path, interface, channel, port=None, count=120, corrupt=30):

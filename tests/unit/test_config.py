@@ -11,7 +11,7 @@ from abs_common.config import ConfigError
 from abs_node.config import AbsConfig, load_abs
 from plant_node.config import PlantConfig, Scenario, load_plant, load_scenario
 
-from .conftest import ROOT, run_py
+from ..conftest import ROOT, run_py
 
 
 def test_shipped_configs_and_scenarios_load():

@@ -13,7 +13,7 @@ from pathlib import Path
 
 import pytest
 
-from .conftest import ROOT
+from ..conftest import ROOT
 
 
 def _run(cmd: list[str], timeout: float = 600, **kw) -> subprocess.CompletedProcess:
@@ -86,7 +86,7 @@ def test_controller_commands_work_without_numba_and_matplotlib(base_venv, tmp_pa
         node.send_signal(signal.SIGTERM)
         _, err = node.communicate(timeout=60)
     assert node.returncode == 0, err
-    assert "robust law, sim clock" in err and "state " in err
+    assert "robust law (kv*dt 0.1172), sim clock" in err and "state " in err
 
 
 def test_target_install_finds_its_data(wheel, tmp_path):

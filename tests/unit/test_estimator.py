@@ -1,0 +1,67 @@
+"""The speed estimator alone: a pure step on rim speeds, acceleration and pressures."""
+
+from __future__ import annotations
+
+import pytest
+
+from abs_node.config import load_abs
+from abs_node.estimator import G, EstimatorState, SpeedEstimator
+
+DT = 0.005
+
+
+def run(est, st, cycles, v0, accel_true, bias_mps2, braked=(False, False), pedal=False, wheels=None):
+    """``cycles`` steps of a vehicle decelerating at ``accel_true``; the wheels follow it
+    (or ``wheels(k, v)`` gives their rim speeds); the accelerometer reads true + bias."""
+    v = v0
+    for k in range(cycles):
+        v = max(0.0, v + accel_true * DT)
+        rim = wheels(k, v) if wheels else (v, v)
+        pressure = tuple(50.0 if b else 0.0 for b in braked)
+        est.update(st, rim, accel_true + bias_mps2, pressure, braked, pedal, DT)
+    return v
+
+
+def test_free_rolling_learns_the_bias_and_tracks_the_wheels():
+    est, st = SpeedEstimator(load_abs()), EstimatorState()
+    v = run(est, st, 600, 17.88, 0.0, 0.02 * G)  # 3 s rolling at a steady speed, 0.02 g bias
+    assert st.v == pytest.approx(v, abs=0.02)
+    assert st.bias == pytest.approx(0.02 * G, rel=0.15) and st.corrected and st.confidence == 100.0
+
+
+def test_braking_on_the_accelerometer_alone_keeps_the_learned_bias():
+    est, st = SpeedEstimator(load_abs()), EstimatorState()
+    run(est, st, 600, 17.88, 0.0, 0.02 * G)  # learn the bias first
+    v0 = st.v
+    # 2 s of braking at 6 m/s^2 with both wheels controlled (no reference): integration only,
+    # the wheels far below the vehicle (slipping) do not pull the estimate down
+    v = run(est, st, 400, v0, -6.0, 0.02 * G, braked=(True, True), pedal=True, wheels=lambda k, v: (0.8 * v, 0.8 * v))
+    assert not st.corrected
+    assert st.v == pytest.approx(v, abs=0.15)  # 12 m/s of speed lost, error from the bias's residue only
+    assert 80.0 < st.confidence < 100.0  # decays with the time on the accelerometer alone (10 s time constant)
+
+
+def test_a_recovering_wheel_faster_than_the_estimate_lifts_it():
+    est, st = SpeedEstimator(load_abs()), EstimatorState()
+    run(est, st, 100, 15.0, 0.0, 0.0)
+    st.v = 10.0  # the estimate has drifted low while braking
+    est.update(st, (14.0, 9.0), 0.0, (50.0, 50.0), (True, True), True, DT)
+    assert st.v == pytest.approx(14.0 / 1.005)
+
+
+def test_far_off_estimate_snaps_to_free_wheels():
+    """An estimate far from two free, steady wheels (start-up, after a long fault) is
+    reset to them; a wheel that jumps is not free rolling and does not move it."""
+    est, st = SpeedEstimator(load_abs()), EstimatorState()
+    run(est, st, 10, 10.0, 0.0, 0.0)
+    st.v = 5.0
+    est.update(st, (10.0, 10.0), 0.0, (0.0, 0.0), (False, False), False, DT)
+    assert st.v == 10.0
+    est.update(st, (30.0, 30.0), 0.0, (0.0, 0.0), (False, False), False, DT)  # +20 m/s in 5 ms
+    assert st.v == pytest.approx(10.0, abs=1e-6) and not st.corrected
+
+
+def test_never_negative():
+    est, st = SpeedEstimator(load_abs()), EstimatorState()
+    run(est, st, 400, 0.5, -9.0, 0.0, braked=(True, True), pedal=True, wheels=lambda k, v: (0.0, 0.0))
+    assert st.v == 0.0
