@@ -43,6 +43,22 @@ def run_py(args: list[str], timeout: float = 120, env: dict | None = None, **kw)
     return subprocess.run([sys.executable, *args], capture_output=True, text=True, timeout=timeout, env=e, cwd=ROOT, **kw)
 
 
+def wait_ready(proc: subprocess.Popen, ready: Path, timeout: float = 60.0) -> None:
+    """Wait until a started process wrote its ready file; fail at once (with its stderr)
+    if it exits first, or after ``timeout`` seconds."""
+    import time
+
+    end = time.monotonic() + timeout
+    while not ready.exists():
+        if proc.poll() is not None:
+            err = proc.stderr.read() if proc.stderr else ""
+            pytest.fail(f"{proc.args[1:4]} exited ({proc.returncode}) before it was ready: {err[-1500:]}")
+        if time.monotonic() > end:
+            proc.kill()
+            pytest.fail(f"{proc.args[1:4]} not ready after {timeout:g} s")
+        time.sleep(0.05)
+
+
 def pytest_collection_modifyitems(config, items):
     # where a vcan0 exists, nothing to do; elsewhere `-m vcan` is run by scripts/vcan-tests.sh in a VM
     return

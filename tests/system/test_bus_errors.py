@@ -27,7 +27,7 @@ from abs_node.node import AbsNode
 from abs_testcell.inproc import run_inproc
 from abs_common.logs import iter_log, read_log
 
-from ..conftest import ROOT, run_py
+from ..conftest import ROOT, run_py, wait_ready
 
 FAULT, READY, ACTIVE = 3, 1, 2
 PERIOD = 0.005
@@ -369,11 +369,7 @@ def test_enobufs_and_link_down_on_vcan(tmp_path, vcan, contract):
     st_id = contract.message("ABS_STATUS").frame_id
     is_state = lambda s: (lambda m: m.arbitration_id == st_id and dec(m)["State"] == s)  # noqa: E731
     try:
-        for _ in range(600):
-            if ready.exists():
-                break
-            assert node.poll() is None, f"abs-node exited ({node.returncode}): {node.stderr.read()[-1500:]}"
-            time.sleep(0.1)
+        wait_ready(node, ready)
         th.start()
         _watch(bus, "READY", is_state("READY"), 60, contract)
         _sh(f"tc qdisc add dev {vcan} root handle 1: prio")

@@ -10,7 +10,7 @@ import pytest
 from abs_common.logs import read_log
 from abs_testcell.report import compute
 
-from ..conftest import run_py
+from ..conftest import run_py, wait_ready
 
 
 def run(tmp_path, scenario, *bus):
@@ -123,10 +123,7 @@ def test_abs_node_sigterm_sends_passive_and_exits_0(tmp_path, udp_port):
         p = subprocess.Popen(
             [sys.executable, "-m", "abs_node.cli", "run", "-i", "udp_multicast", "--bus-kwargs", f"port={udp_port}",
              "--ready-file", str(ready)], cwd=ROOT, stderr=subprocess.PIPE, text=True)
-        for _ in range(300):
-            if ready.exists():
-                break
-            time.sleep(0.05)
+        wait_ready(p, ready)
         time.sleep(0.2)
         p.terminate()
         _, err = p.communicate(timeout=30)

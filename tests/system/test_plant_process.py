@@ -10,7 +10,7 @@ import time
 
 import pytest
 
-from ..conftest import PEERS, ROOT
+from ..conftest import PEERS, ROOT, wait_ready
 
 
 def run_plant(tmp_path, interface, channel, port=None, realtime=False, hold=150):
@@ -25,10 +25,7 @@ def run_plant(tmp_path, interface, channel, port=None, realtime=False, hold=150)
         + (["--bus-kwargs", f"port={port}"] if port else []) + (["--realtime"] if realtime else []),
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
     )
-    for _ in range(600):
-        if ready.exists():
-            break
-        time.sleep(0.1)
+    wait_ready(peer, ready)
     time.sleep(0.3)
     p = subprocess.run(
         [sys.executable, "-m", "plant_node.cli", "run", "--config", str(plant), "--scenario", str(scen),

@@ -9,7 +9,7 @@ import time
 
 import pytest
 
-from ..conftest import PEERS, ROOT
+from ..conftest import PEERS, ROOT, wait_ready
 
 
 def exchange(tmp_path, interface, channel, port=None, count=120, corrupt=30):
@@ -19,13 +19,7 @@ def exchange(tmp_path, interface, channel, port=None, count=120, corrupt=30):
         [sys.executable, str(PEERS / "wire_peer.py"), "recv", "-i", interface, "-c", channel, "--count", str(count), "--ready", str(ready), *extra],
         stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, cwd=ROOT,
     )
-    for _ in range(600):
-        if ready.exists():
-            break
-        time.sleep(0.1)
-    else:
-        rx.kill()
-        pytest.fail("receiver did not start: " + rx.stderr.read())
+    wait_ready(rx, ready)
     time.sleep(0.2)
     tx = subprocess.run(
         [sys.executable, str(PEERS / "wire_peer.py"), "send", "-i", interface, "-c", channel, "--count", str(count), "--corrupt", str(corrupt), *extra],

@@ -16,7 +16,7 @@ import pytest
 
 from abs_testcell.inproc import run_inproc
 
-from ..conftest import ROOT, run_py
+from ..conftest import ROOT, run_py, wait_ready
 
 DATA = ROOT / "tests" / "data"
 
@@ -177,11 +177,7 @@ def drive_node(tmp_path, lockstep_run, busargs, monitor_args, node_args=()):
     mon = subprocess.Popen([sys.executable, str(ROOT / "tests" / "peers" / "count_peer.py"), *monitor_args, "--seconds", "300", "--stop-on-fault"],
                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     try:
-        for _ in range(600):
-            if ready.exists():
-                break
-            assert node.poll() is None, f"abs-node exited ({node.returncode}): {node.stderr.read()[-1500:]}"
-            time.sleep(0.1)
+        wait_ready(node, ready)
         time.sleep(1.0)
         # only the plant's frames: the node under test makes its own commands
         plant_only = tmp_path / "plant.log"
