@@ -58,7 +58,7 @@ class WheelControlState:
     held: int = 0  # periods held since the last fresh slip sample
 
 
-@dataclass
+@dataclass(slots=True)
 class LawInput:
     """What a law needs in one cycle for one wheel."""
 

@@ -42,6 +42,8 @@ class WheelController:
         self.alpha = cfg.controller.slip_filter
         self.supply_bar = cfg.controller.supply_bar
         self.radius = wheel.radius_m
+        self.dt = cfg.dt
+        self.inp = LawInput(0.0, 0.0, 0.0, 0.0, 0.0, self.radius, cfg.dt, True)
 
     @property
     def active(self) -> bool:
@@ -53,7 +55,7 @@ class WheelController:
 
     def update(self, m: Measurements, v: float, new_edge: bool) -> tuple[float, float]:
         """(slip, signed valve duty) of this cycle at the estimated speed ``v`` (m/s)."""
-        c, i, act, dt = self.st, self.i, self.act, self.cfg.dt
+        c, i, act, dt = self.st, self.i, self.act, self.dt
         x1 = v / self.radius
         x2 = m.omega[i]
         lam = slip_braking(x1, x2)
@@ -78,16 +80,11 @@ class WheelController:
         u = 0.0
         if c.active:
             braking = c.mode == BRAKE
-            u = self.law.update(c, LawInput(
-                lam=lam,
-                target=wp.target_slip if braking else wp.spin_target_slip,
-                x1=x1,
-                x2=x2,
-                tb_max=wp.brake_gain_nm_per_bar * (m.master_bar if braking else self.supply_bar),
-                radius_m=self.radius,
-                dt=dt,
-                new_edge=new_edge,
-            ))
+            inp = self.inp  # one LawInput per wheel, filled each cycle
+            inp.lam, inp.x1, inp.x2, inp.new_edge = lam, x1, x2, new_edge
+            inp.target = wp.target_slip if braking else wp.spin_target_slip
+            inp.tb_max = wp.brake_gain_nm_per_bar * (m.master_bar if braking else self.supply_bar)
+            u = self.law.update(c, inp)
         if not (c.active and self.law.updates_omega_prev):
             c.omega_prev = x2
         return lam, u

@@ -19,7 +19,7 @@ from .config import AbsConfig
 G = 9.80665
 
 
-@dataclass
+@dataclass(slots=True)
 class Measurements:
     fresh: bool  # a new trigger frame came since the last cycle
     complete: bool  # every sensor message has been received (the fields below are valid)
@@ -54,18 +54,11 @@ class Inputs:
         pressure = (bs["CaliperPressure_F"], bs["CaliperPressure_R"]) if self.caliper else (bs["MasterCylPressure"],) * 2
         if not (ws and vm):
             return Measurements(fresh, False, pressure_bar=pressure)
-        omega = (ws["WheelSpeed_F"], ws["WheelSpeed_R"])
-        return Measurements(
-            fresh=fresh,
-            complete=True,
-            omega=omega,
-            rim=(omega[0] * self.radii[0], omega[1] * self.radii[1]),
-            accel_mps2=vm["AccelX"] * G,
-            drum_mps=vm["DrumSpeed"],
-            pedal=bool(bs["PedalSwitch"]),
-            pressure_bar=pressure,
-            master_bar=bs["MasterCylPressure"],
-        )
+        wf, wr = ws["WheelSpeed_F"], ws["WheelSpeed_R"]
+        r = self.radii
+        # (positional: the field order of Measurements; this runs every cycle)
+        return Measurements(fresh, True, (wf, wr), (wf * r[0], wr * r[1]), vm["AccelX"] * G, vm["DrumSpeed"],
+                            bool(bs["PedalSwitch"]), pressure, bs["MasterCylPressure"])
 
     def edges(self, m: Measurements) -> tuple[bool, bool]:
         """Per wheel: is this reading a new one? Only on a fresh cycle, which also makes

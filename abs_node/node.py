@@ -11,7 +11,7 @@ same code runs in real time, in lock-step and in replay.
 from __future__ import annotations
 
 import logging
-from collections import Counter, deque
+from collections import deque
 from dataclasses import dataclass, field
 
 import can
@@ -33,6 +33,7 @@ log = logging.getLogger(__name__)
 
 OWN_ECHO_DEPTH = 64  # frames sent recently, to tell our own echo (udp_multicast) from a foreign sender
 BUS_STATES = errframes.STATES
+BUS_OFF = BUS_STATES.index("BUS_OFF")
 
 
 def require_contract(contract: Contract) -> None:
@@ -124,9 +125,10 @@ class AbsNode:
         self.tx_fail_streak = 0
         self.status_frames = True  # False: only VALVE_CMD (a replay that needs no report)
         self.sim_now_ns: int | None = None
+        self.link = Link()
         self.foreign_frames = 0  # frames with our own IDs that we did not send
         self._sent: deque[tuple[int, bytes]] = deque()
-        self._sent_count: Counter = Counter()
+        self._sent_count: dict[tuple[int, bytes], int] = {}
         self._dlc_warned: set[str] = set()
 
     # -- input -------------------------------------------------------------
@@ -175,7 +177,8 @@ class AbsNode:
         ctl, view, sup = self.ctl, self.view, self.sup
         braking = (ctl[0].active or m.pressure_bar[0] > 2.0, ctl[1].active or m.pressure_bar[1] > 2.0)
         released = (ctl[0].active and ctl[0].u < -0.5, ctl[1].active and ctl[1].u < -0.5)
-        link = Link(BUS_STATES[self.bus_state] == "BUS_OFF", self.foreign_frames, self.tx_fail_streak)
+        link = self.link
+        link.bus_off, link.foreign_frames, link.tx_fail_streak = self.bus_state == BUS_OFF, self.foreign_frames, self.tx_fail_streak
         self.supervisor.check(sup, self.parser, now_ns, m.fresh, view.v_est, braking, released, self.timing.last_late, self.cfg.dt, link)
         if sup.state in ("INIT", "FAULT") or not m.complete:
             for w in self.wheels:
@@ -215,21 +218,25 @@ class AbsNode:
         frames back to it) or someone else sending in our name (counted; a fault)."""
         key = (msg.arbitration_id, bytes(msg.data))
         if self._sent_count.get(key):
-            self._sent_count[key] -= 1
+            self._sent_count[key] -= 1  # (kept at 0 until the key leaves the window)
             return
         self.foreign_frames += 1
 
     def _remember(self, frames: list[can.Message]) -> list[can.Message]:
+        """Note the frames sent (the last OWN_ECHO_DEPTH), to tell our own echo from a
+        foreign sender."""
+        sent, count = self._sent, self._sent_count
         for m in frames:
             key = (m.arbitration_id, bytes(m.data))
-            self._sent.append(key)
-            self._sent_count[key] += 1
-            if len(self._sent) > OWN_ECHO_DEPTH:
-                old = self._sent.popleft()
-                if self._sent_count[old] > 0:
-                    self._sent_count[old] -= 1
-                if not self._sent_count[old]:
-                    del self._sent_count[old]
+            sent.append(key)
+            count[key] = count.get(key, 0) + 1
+        while len(sent) > OWN_ECHO_DEPTH:
+            old = sent.popleft()
+            n = count.get(old, 0) - 1
+            if n > 0:
+                count[old] = n
+            else:
+                count.pop(old, None)
         return frames
 
     def sent(self, ok: bool) -> None:

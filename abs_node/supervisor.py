@@ -75,9 +75,9 @@ FAULT_CODES = (
 )
 
 
-@dataclass(frozen=True)
+@dataclass(slots=True)
 class Link:
-    """What the node knows of its own link this cycle."""
+    """What the node knows of its own link this cycle (the node keeps one and updates it)."""
 
     bus_off: bool = False  # the CAN controller reported bus-off
     foreign_frames: int = 0  # frames with this node's own IDs that it did not send
@@ -141,10 +141,12 @@ class Supervisor:
         released: tuple[bool, bool],
         late: bool,
         dt: float,
-        link: Link = Link(),
+        link: Link | None = None,
     ) -> None:
         """Run the checks of one cycle; trips FAULT or recovers per the rules."""
-        if link.bus_off:
+        if link is None:
+            pass
+        elif link.bus_off:
             self.trip(st, "BUS_OFF", now_ns)
         elif link.foreign_frames and self.foreign_sender == "fault":
             self.trip(st, "FOREIGN_SENDER", now_ns)
