@@ -13,7 +13,7 @@ from abs_common.netcfg import BusConfig, RealtimeConfig, SecurityConfig, WireCon
 
 from .stability import check_kv_dt
 
-LAWS = ("robust", "smc", "smc_minor_loop", "smc_boundary_layer", "rule_based", "none")
+LAWS = ("robust", "smc", "smc_minor_loop", "smc_boundary_layer", "rule_based", "bang_bang", "commission", "none")
 
 
 @dataclass(frozen=True)
@@ -36,7 +36,7 @@ class ActuatorModel:
 
 @dataclass(frozen=True)
 class ControllerConfig:
-    law: Literal["robust", "smc", "smc_minor_loop", "smc_boundary_layer", "rule_based", "none"] = "robust"
+    law: Literal[LAWS] = field("robust", doc="robust: the paper's Eq. 10; smc, smc_minor_loop, smc_boundary_layer: its steps towards it; rule_based: apply/hold/release phases; bang_bang: full apply or release by the sign of the slip error; commission: the excitation of a commissioning run (abs-node identify); none: base braking")
     b3_hat: float = field(1.4, gt=0, doc="estimate of b3 = 1/Jw, 1/(kg m^2)")
     ga_hat_nm_per_ms: float = field(20.0, gt=0, doc="estimated valve torque rate at full duty, N m/ms")
     kv_dt: float | Literal["optimal"] = field("optimal", gt=0, doc="kv times dt; 'optimal': Eq. 15's criterion for the modelled loop at beta_range's upper end (abs_node.design); checked against Eq. 13b when the law is built")
@@ -91,6 +91,14 @@ class RuleBasedConfig:
 
 
 @dataclass(frozen=True)
+class BangBangConfig:
+    """The textbook slip-threshold law: the pressure rises at full rate while the slip is
+    below its target, falls at full rate beyond it, and holds inside the deadband."""
+
+    deadband: float = field(0.01, ge=0, le=0.5, doc="slip band around the target in which the valves hold")
+
+
+@dataclass(frozen=True)
 class SupervisorConfig:
     max_wheel_accel_mps2: float = field(800.0, gt=0, doc="a wheel-speed step implying more than this at the rim is implausible (the emulator's wheels reach 420 m/s^2 when they lock on the wet drum under full pedal; a toothed-wheel sensor that stops seeing edges at 9 m/s falls by 1200 m/s^2 in its first period)")
     max_wheel_spread: float = field(0.15, gt=0, le=1, doc="relative spread between the wheels allowed when not braking")
@@ -116,6 +124,7 @@ class AbsConfig:
     activation: ActivationConfig = field(default_factory=ActivationConfig)
     estimator: EstimatorConfig = field(default_factory=EstimatorConfig)
     rule_based: RuleBasedConfig = field(default_factory=RuleBasedConfig)
+    bang_bang: BangBangConfig = field(default_factory=BangBangConfig)
     supervisor: SupervisorConfig = field(default_factory=SupervisorConfig)
     realtime: RealtimeConfig = field(default_factory=RealtimeConfig)
     bus: BusConfig = field(default_factory=BusConfig)

@@ -70,6 +70,9 @@ class LawInput:
     radius_m: float
     dt: float  # control period, s
     new_edge: bool  # the wheel speed is a new reading (not a repeat of the last)
+    pressure_bar: float = 0.0  # the wheel's brake pressure
+    supply_bar: float = 0.0  # what the pedal (or the pump) supplies, bar
+    brake_gain: float = 1.0  # the wheel's brake torque per bar, N m/bar
 
 
 class Law(Protocol):
@@ -77,6 +80,7 @@ class Law(Protocol):
     rule-based baseline. ``update`` returns the signed valve duty in [-1, 1]."""
 
     updates_omega_prev: bool  # keeps WheelControlState.omega_prev itself while active
+    always_active: bool  # active whenever the pedal is applied (no activation by slip, no exit by speed)
 
     def enter(self, st: "WheelControlState", mode: int, lam: float, x1: float, x2: float, tb_now: float, omega: float) -> None: ...
 
@@ -126,6 +130,7 @@ class SlipLaw:
     """
 
     updates_omega_prev = False
+    always_active = False
 
     def __init__(self, cfg: AbsConfig, kv_dt: float) -> None:
         """``kv_dt``: the gain times the period, resolved by ``design.resolve_kv_dt``."""
@@ -298,6 +303,7 @@ class RuleBasedAbs:
     """
 
     updates_omega_prev = True
+    always_active = False
 
     def __init__(self, cfg: AbsConfig) -> None:
         r = cfg.rule_based
@@ -343,6 +349,108 @@ class RuleBasedAbs:
                 ph = 2
         st.phase = ph
         u = {1: 1.0, 2: 0.0, 3: -1.0, 4: 0.0, 5: self.reapply}[ph]
+        st.u = u
+        return u
+
+
+class BangBang:
+    """The classic slip-threshold law: u = +1 (apply) while the slip is smaller than the
+    target by more than the deadband, -1 (release) while it is larger, 0 (hold) between."""
+
+    updates_omega_prev = False
+    always_active = False
+
+    def __init__(self, cfg: AbsConfig) -> None:
+        self.band = cfg.bang_bang.deadband
+
+    def enter(self, st: WheelControlState, mode: int, lam: float, x1: float, x2: float, tb_now: float, omega: float) -> None:
+        st.active = True
+        st.mode = mode
+
+    def update(self, st: WheelControlState, inp: LawInput) -> float:
+        e = inp.lam - inp.target  # braking: lam and the target negative; e > 0: too little slip
+        u = 1.0 if e > self.band else -1.0 if e < -self.band else 0.0  # (antispin: too much slip, apply)
+        st.u = u
+        return u
+
+
+# the commissioning excitation's phases (abs_node.identify reads them back from the log)
+EX_RELEASE, EX_STEP, EX_HOLD, EX_RELEASE2, EX_RAMP_UP, EX_RAMP_DOWN, EX_WAIT, EX_SLOW, EX_DONE = range(9)
+
+
+class Excitation:
+    """The valve sequence of a commissioning run (``law: commission``), per wheel, from the
+    pedal application on; each phase ends on the measured pressure or a time limit:
+
+    - release to 0 bar; a step to STEP_BAR at full apply (the command-to-pressure delay)
+      and a hold while the wheel keeps half its speed (with the wheel lifted: its free
+      deceleration under the measured pressure, b3);
+    - release; a full-apply ramp to the supply pressure and a full-release ramp to 0 (the
+      actuator's torque rate over the pressure range);
+    - released until ``slow_after_s`` (the wheel back on the drum and up to speed), then a
+      slow apply (a torque rate of SLOW_NM_PER_MS) until the wheel has passed the
+      friction peak (slip beyond PAST_PEAK), then released (the tyre's peak slip).
+    """
+
+    updates_omega_prev = False
+    always_active = True
+    STEP_BAR = 2.0
+    HOLD_S = 0.3
+    SLOW_NM_PER_MS = 1.0
+    PAST_PEAK = -0.45
+
+    def __init__(self, cfg: AbsConfig, slow_after_s: float = 9.0) -> None:
+        self.slow_after_s = slow_after_s
+
+    def enter(self, st: WheelControlState, mode: int, lam: float, x1: float, x2: float, tb_now: float, omega: float) -> None:
+        st.active = True
+        st.mode = mode
+        st.phase = EX_RELEASE
+        st.w = 0.0  # time in the run, s
+        st.lam = 0.0  # time the phase began, s
+        st.tbc = 0.0  # the apply rate measured on the ramp, bar/s
+        st.v_prev = 0.0  # pressure at the start of the ramp, bar
+
+    def update(self, st: WheelControlState, inp: LawInput) -> float:
+        t = st.w
+        st.w = t + inp.dt
+        since = t - st.lam
+        p = inp.pressure_bar
+        ph = st.phase
+
+        def to(phase: int) -> None:
+            st.phase, st.lam = phase, t
+
+        if ph == EX_RELEASE and (p < 0.3 or since > 1.0):
+            to(EX_STEP)
+        elif ph == EX_STEP and (p >= self.STEP_BAR or since > 3.0):
+            to(EX_HOLD)
+            st.avg_hist = [inp.x2]  # the free wheel's speed as the hold begins
+        elif ph == EX_HOLD and (since >= self.HOLD_S or inp.x2 < 0.5 * st.avg_hist[0]):
+            to(EX_RELEASE2)
+        elif ph == EX_RELEASE2 and (p < 0.3 or since > 1.5):
+            to(EX_RAMP_UP)
+            st.v_prev = p
+        elif ph == EX_RAMP_UP and since > 0.05 and (since > 3.0 or p >= 0.9 * inp.supply_bar):
+            st.tbc = (p - st.v_prev) / since if since > 0 else 0.0
+            to(EX_RAMP_DOWN)
+        elif ph == EX_RAMP_DOWN and (p < 0.3 or since > 3.0):
+            to(EX_WAIT)
+        elif ph == EX_WAIT and t >= self.slow_after_s:
+            to(EX_SLOW)
+        elif ph == EX_SLOW and (inp.lam < self.PAST_PEAK or since > 6.0):
+            to(EX_DONE)
+        ph = st.phase
+        if ph in (EX_STEP, EX_RAMP_UP):
+            u = 1.0
+        elif ph == EX_HOLD:
+            u = 0.0
+        elif ph == EX_SLOW:
+            # about SLOW_NM_PER_MS of torque rate, from the apply rate the ramp showed
+            rate_nm_per_ms = max(st.tbc, 1e-3) * inp.brake_gain / 1000.0
+            u = min(1.0, self.SLOW_NM_PER_MS / rate_nm_per_ms)
+        else:
+            u = -1.0
         st.u = u
         return u
 

@@ -13,7 +13,7 @@ law (``control.Law``: the robust law, its sliding-mode steps, the rule-based bas
 from __future__ import annotations
 
 from .config import AbsConfig, WheelParams
-from .control import BRAKE, SPIN, Law, LawInput, RuleBasedAbs, SlipLaw, WheelControlState, slip_braking
+from .control import BRAKE, SPIN, BangBang, Excitation, Law, LawInput, RuleBasedAbs, SlipLaw, WheelControlState, slip_braking
 from .design import resolve_kv_dt
 from .inputs import Measurements
 
@@ -27,6 +27,10 @@ def make_law(cfg: AbsConfig) -> tuple[Law | None, float | None]:
         return None, None
     if law == "rule_based":
         return RuleBasedAbs(cfg), None
+    if law == "bang_bang":
+        return BangBang(cfg), None
+    if law == "commission":
+        return Excitation(cfg), None
     kv_dt = resolve_kv_dt(cfg)
     return SlipLaw(cfg, kv_dt), kv_dt
 
@@ -43,7 +47,7 @@ class WheelController:
         self.supply_bar = cfg.controller.supply_bar
         self.radius = wheel.radius_m
         self.dt = cfg.dt
-        self.inp = LawInput(0.0, 0.0, 0.0, 0.0, 0.0, self.radius, cfg.dt, True)
+        self.inp = LawInput(0.0, 0.0, 0.0, 0.0, 0.0, self.radius, cfg.dt, True, 0.0, 0.0, wheel.brake_gain_nm_per_bar)
 
     @property
     def active(self) -> bool:
@@ -64,12 +68,15 @@ class WheelController:
         if self.law is None or not m.fresh:  # no law, or no new sample: hold (or stay passive)
             return lam, 0.0
         wp = self.wheel
-        if c.active:
+        if self.law.always_active:  # the commissioning excitation: from the pedal application on
+            if not c.active and m.pedal:
+                self.law.enter(c, BRAKE, lam, x1, x2, 0.0, x2)
+        elif c.active:
             if c.mode == BRAKE and (not m.pedal or v < act.min_speed_mps):
                 c.active = False
             elif c.mode == SPIN and (m.pedal or lam < 0.2 * wp.spin_target_slip and c.tbc <= 0.0):
                 c.active = False
-        if not c.active:
+        if not c.active and not self.law.always_active:
             if m.pedal and v > act.min_speed_mps:
                 wheel_acc = (m.rim[i] - c.omega_prev * self.radius) / dt if c.omega_prev else 0.0
                 if lam <= act.slip_fraction * wp.target_slip or wheel_acc < -act.wheel_decel_g * G:
@@ -83,7 +90,9 @@ class WheelController:
             inp = self.inp  # one LawInput per wheel, filled each cycle
             inp.lam, inp.x1, inp.x2, inp.new_edge = lam, x1, x2, new_edge
             inp.target = wp.target_slip if braking else wp.spin_target_slip
-            inp.tb_max = wp.brake_gain_nm_per_bar * (m.master_bar if braking else self.supply_bar)
+            inp.supply_bar = m.master_bar if braking else self.supply_bar
+            inp.tb_max = wp.brake_gain_nm_per_bar * inp.supply_bar
+            inp.pressure_bar = m.pressure_bar[i]
             u = self.law.update(c, inp)
         if not (c.active and self.law.updates_omega_prev):
             c.omega_prev = x2

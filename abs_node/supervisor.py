@@ -105,6 +105,7 @@ class Supervisor:
         self.stuck_steady_cycles = s.wheel_stuck_steady_cycles
         self.accel_stuck_cycles = s.accel_stuck_cycles
         self.foreign_sender = s.foreign_sender
+        self.commissioning = cfg.controller.law == "commission"
         self.drum_source = cfg.estimator.source == "drum"
 
     def trip(self, st: SupervisorState, code: str, now_ns: int, wheel: int = 0) -> None:
@@ -167,7 +168,9 @@ class Supervisor:
             self.trip(st, code, now_ns, 3 if code.startswith("WHEEL") or code.startswith("E2E") else 0)
         ws = parser.values("WHEEL_SPEEDS")
         vm = parser.values("VEHICLE_MOTION")
-        if code is None and ws and vm:
+        # (a commissioning run lifts, stops and spins up the wheels on purpose: only the
+        # wire and link checks apply there)
+        if code is None and ws and vm and not self.commissioning:
             self._plausibility(st, ws, vm, now_ns, fresh, v_est, braking, released, dt)
         if st.state == "FAULT":
             self._recover(st, parser, now_ns, v_est, code is None)

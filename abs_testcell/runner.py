@@ -35,7 +35,7 @@ from abs_common.dbc import Contract, load_contract
 from abs_common.errors import ConfigError, UserError, sigterm_as_interrupt
 from abs_node.config import AbsConfig, default_abs_path
 from abs_node.node import require_contract as abs_require
-from plant_node.config import PlantConfig, default_plant_path, load_scenario
+from plant_node.config import PlantConfig, default_plant_path, load_scenario, plant_layers
 from plant_node.plantcan import WIRE_FAULTS
 from plant_node.plantcan import require_contract as plant_require
 
@@ -81,7 +81,7 @@ def resolved_configs(
     for p, raw in ((pp, plant_file), (ap, abs_file)):
         if not isinstance(raw, dict):
             raise ConfigError(f"{p}: (top level): expected a mapping")
-    plant_raw = cfgmod.deep_merge(plant_file, scenario.plant)
+    plant_raw = plant_layers(plant_file, scenario)
     abs_raw = cfgmod.deep_merge(abs_file, scenario.controller)
     given = abs_raw.get("period_ms")
     if given is not None and given != scenario.period_ms and (abs_path is not None or "period_ms" in scenario.controller):

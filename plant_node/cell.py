@@ -116,7 +116,7 @@ class TestCell:
     def _setup(self) -> None:
         p, sc, Q, S = self.plant, self.scenario, self.Q, self.S
         hy = p.hydraulics
-        Q[core.Q_M] = p.drum.equivalent_mass_kg
+        Q[core.Q_M] = p.mass_kg
         Q[core.Q_DRAG0] = p.drum.drag_constant_n
         Q[core.Q_DRAG2] = p.drum.drag_quadratic_n_per_mps2
         Q[core.Q_HOLD_UNTIL] = p.drum.spin_up_s
@@ -127,8 +127,9 @@ class TestCell:
         Q[core.Q_PED_T1] = sc.pedal.release_at_s if sc.pedal.release_at_s is not None else math.inf
         Q[core.Q_PED_RRAMP] = sc.pedal.release_ramp_s
         Q[core.Q_PWM_T] = 1.0 / hy.pwm_frequency_hz
-        tau = 1.0 / (2.0 * math.pi * hy.valve_bandwidth_hz)
-        Q[core.Q_VALVE_ALPHA] = 1.0 - math.exp(-self.h / tau)
+        tau = hy.lag_ms / 1000.0 if hy.lag_ms is not None else 1.0 / (2.0 * math.pi * hy.valve_bandwidth_hz)
+        Q[core.Q_VALVE_ALPHA] = 1.0 - math.exp(-self.h / tau) if tau > 0 else 1.0
+        Q[core.Q_ACT_MODEL] = 1.0 if hy.model == "rate" else 0.0
         tau_acc = 1.0 / (2.0 * math.pi * p.sensors.accel.bandwidth_hz)
         Q[core.Q_ACC_ALPHA] = 1.0 - math.exp(-self.h / tau_acc)
         Q[core.Q_LAMINAR] = hy.laminar_bar
@@ -146,6 +147,8 @@ class TestCell:
             Q[base + core.QW_J] = w.inertia_kgm2
             Q[base + core.QW_C] = w.viscous_nms
             Q[base + core.QW_KB] = w.brake_gain_nm_per_bar
+            Q[base + core.QW_RATE_APPLY] = hy.apply_rate_nm_per_ms * 1000.0 / w.brake_gain_nm_per_bar
+            Q[base + core.QW_RATE_RELEASE] = hy.release_rate_nm_per_ms * 1000.0 / w.brake_gain_nm_per_bar
             err = self.rng.normal(0.0, p.sensors.wheel_speed.tooth_error_rms, teeth)
             err -= err.mean()  # the teeth still make one full turn
             self.pitch[i] = (2.0 * math.pi / teeth) * (1.0 + err)
@@ -156,6 +159,8 @@ class TestCell:
         self.edges_per_rev = teeth
         S[core.V] = sc.initial_speed_mps
         self._apply_surfaces()
+        if sc.lift:
+            self._apply_lift()
         self._apply_command_to_core()
 
     def _apply_surfaces(self) -> None:
@@ -165,6 +170,13 @@ class TestCell:
             base = core.QW + i * core.QW_N
             self.Q[base + core.QW_MODEL] = s.model_id
             self.Q[base + core.QW_P1 : base + core.QW_P1 + 4] = s.p
+
+    def _apply_lift(self) -> None:
+        """A lifted wheel carries no load (and so no tyre force) until it is lowered."""
+        t = self.cycle_time
+        for i, name in enumerate(WHEELS):
+            lifted = any(lf.lifts(name, t) for lf in self.scenario.lift)
+            self.Q[core.QW + i * core.QW_N + core.QW_N_LOAD] = 0.0 if lifted else getattr(self.plant, name).normal_load_n
 
     def _apply_command_to_core(self) -> None:
         cmd = PASSIVE if self.failsafe else self.command
@@ -290,6 +302,8 @@ class TestCell:
         self.S[core.T] = self.k * self.period
         if self.surfaces.changes:
             self._apply_surfaces()
+        if self.scenario.lift:
+            self._apply_lift()
 
     def advance_to(self, t_target: float) -> None:
         """Advance within the current period up to ``t_target`` (real-time command arrival)."""

@@ -2,9 +2,9 @@
 
 from abs_common.cli import command
 
-from .subcommands import run, surfaces
+from .subcommands import plants, run, surfaces
 
-main, build_parser = command("plant-node", __doc__, (run, surfaces))
+main, build_parser = command("plant-node", __doc__, (run, surfaces, plants))
 
 if __name__ == "__main__":
     main()

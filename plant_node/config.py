@@ -12,7 +12,7 @@ from abs_common.dbc import data_dir
 from abs_common.errframes import check_condition
 from abs_common.netcfg import BusConfig, RealtimeConfig, SecurityConfig, WireConfig
 
-from .tyre import PRESETS, Surface
+from .tyre import PRESETS, Surface, peak_surface
 
 MPH = 0.44704  # m/s
 
@@ -21,14 +21,16 @@ MPH = 0.44704  # m/s
 class SurfaceSpec:
     """An inline mu-slip curve."""
 
-    model: Literal["burckhardt", "magic_formula"]
-    params: tuple[float, ...] = field(doc="burckhardt: [c1, c2, c3]; magic_formula: [B, C, D, E]")
+    model: Literal["burckhardt", "magic_formula", "peak"]
+    params: tuple[float, ...] = field(doc="burckhardt: [c1, c2, c3]; magic_formula: [B, C, D, E]; peak: [slip, mu] of the curve's maximum (a magic formula through it)")
     name: str = "custom"
 
     def __post_init__(self) -> None:
-        n = 3 if self.model == "burckhardt" else 4
+        n = {"burckhardt": 3, "magic_formula": 4, "peak": 2}[self.model]
         if len(self.params) != n:
             raise ValueError(f"params: {self.model} takes {n} numbers, got {len(self.params)}")
+        if self.model == "peak" and not (0.02 <= self.params[0] <= 0.5 and 0.02 <= self.params[1] <= 2.0):
+            raise ValueError(f"params: a peak at slip 0.02..0.5 with mu 0.02..2, got {list(self.params)}")
 
 
 SurfaceRef = str | SurfaceSpec
@@ -36,6 +38,8 @@ SurfaceRef = str | SurfaceSpec
 
 def resolve_surface(ref: SurfaceRef) -> Surface:
     if isinstance(ref, SurfaceSpec):
+        if ref.model == "peak":
+            return peak_surface(ref.params[0], ref.params[1], ref.name)
         p = tuple(ref.params) + (0.0,) * (4 - len(ref.params))
         return Surface(ref.name, ref.model, p)  # type: ignore[arg-type]
     try:
@@ -46,6 +50,7 @@ def resolve_surface(ref: SurfaceRef) -> Surface:
 
 @dataclass(frozen=True)
 class DrumConfig:
+    kind: Literal["drum", "quarter_car"] = field("drum", doc="drum: the paper's test cell (the drum's inertia); quarter_car: no drum, the body's mass on the wheels (M g = their normal loads)")
     inertia_kgm2: float = field(270.0, gt=0, doc="drum-set inertia; 270 kg m^2 at 0.6 m is 750 kg, half a 1500 kg car")
     radius_m: float = field(0.6, gt=0, le=5)
     drag_constant_n: float = field(0.0, ge=0, doc="bearing drag at the drum surface")
@@ -81,6 +86,10 @@ class HydraulicsConfig:
     release_coeff: float = field(190.0, gt=0, doc="outlet orifice, bar/s per sqrt(bar)")
     check_valve_coeff: float = field(300.0, ge=0, doc="inlet check valve back to the master cylinder, bar/s per sqrt(bar)")
     laminar_bar: float = field(0.5, gt=0, le=10, doc="pressure difference below which orifice flow turns laminar (linear)")
+    model: Literal["valves", "rate"] = field("valves", doc="valves: PWM solenoid valves with orifice flow (the paper's rig); rate: pressure-rate hydraulics, the duty a rate command (with lag_ms 0, the paper's Ga = ga/s)")
+    apply_rate_nm_per_ms: float = field(10.0, gt=0, le=1000, doc="rate model: brake-torque rate at full apply duty (per wheel through its brake gain)")
+    release_rate_nm_per_ms: float = field(10.0, gt=0, le=1000, doc="rate model: at full release duty")
+    lag_ms: float | None = field(None, ge=0, le=100, doc="solenoid first-order lag time constant; 0: none; default from valve_bandwidth_hz")
     valve_bandwidth_hz: float = field(40.0, gt=1, lt=50, doc="solenoid first-order lag bandwidth (the paper: under 50 Hz)")
     pwm_frequency_hz: float = field(200.0, gt=1, le=20000)
     pump_bar: float = field(0.0, ge=0, le=400, doc="pump pressure the inlet valves see while commanded active (traction control); 0: no pump")
@@ -89,6 +98,8 @@ class HydraulicsConfig:
 
 @dataclass(frozen=True)
 class WheelSpeedSensorConfig:
+    model: Literal["toothed", "ideal", "noisy"] = field("toothed", doc="toothed: speed from the time between tooth edges; ideal: the true wheel speed at each reading (quantised by the DBC only); noisy: the true speed plus noise_rad_s_rms")
+    noise_rad_s_rms: float = field(0.0, ge=0, le=100, doc="noisy model: white noise per reading, rad/s")
     teeth: int = field(48, ge=4, le=1000)
     edges_per_tooth: int = field(2, ge=1, le=2, doc="edges timed per tooth: 2 = both flanks (zero crossings of a passive sensor, both poles of an active one)")
     tooth_error_rms: float = field(0.002, ge=0, le=0.1, doc="relative RMS error of the tooth pitch")
@@ -110,6 +121,7 @@ class SensorsConfig:
     accel: AccelSensorConfig = field(default_factory=AccelSensorConfig)
     drum_noise_mps_rms: float = field(0.002, ge=0, le=1)
     pressure_noise_bar_rms: float = field(0.05, ge=0, le=10)
+    dropout: float = field(0.0, ge=0, le=0.5, doc="probability that a cycle's WHEEL_SPEEDS frame is lost (a sensor or bus dropout)")
 
 
 @dataclass(frozen=True)
@@ -142,6 +154,15 @@ class PlantConfig:
     timing: TimingConfig = field(default_factory=TimingConfig)
     realtime: PlantRealtimeConfig = field(default_factory=PlantRealtimeConfig)
     dbc: str | None = field(None, doc="DBC path; default: the project's dbc/abs_testcell.dbc")
+    description: str = field("", doc="what this plant is (a member of the family)")
+
+    @property
+    def mass_kg(self) -> float:
+        """The mass the tyre forces decelerate: the drum's equivalent mass, or for a
+        quarter car the body's mass on the wheels."""
+        if self.drum.kind == "quarter_car":
+            return (self.front.normal_load_n + self.rear.normal_load_n) / 9.80665
+        return self.drum.equivalent_mass_kg
 
 
 # ---------------------------------------------------------------- scenarios
@@ -185,6 +206,22 @@ class SurfaceChange:
         for ref in (self.front, self.rear):
             if ref is not None:
                 resolve_surface(ref)
+
+
+@dataclass(frozen=True)
+class Lift:
+    """A wheel lifted off the drum (or the road): no normal load between the times."""
+
+    wheel: Literal["front", "rear", "both"] = "both"
+    at_s: float = field(0.0, ge=0)
+    until_s: float = field(1.0, gt=0)
+
+    def __post_init__(self) -> None:
+        if self.until_s <= self.at_s:
+            raise ValueError(f"until_s: {self.until_s:g} s is not after at_s ({self.at_s:g} s)")
+
+    def lifts(self, wheel: str, t: float) -> bool:
+        return self.wheel in (wheel, "both") and self.at_s <= t < self.until_s
 
 
 @dataclass(frozen=True)
@@ -246,7 +283,9 @@ class Scenario:
     surfaces: dict[str, SurfaceRef] = field(default_factory=dict, doc="front/rear surfaces (override the plant config)")
     surface_changes: tuple[SurfaceChange, ...] = ()
     drive: tuple[DriveTorque, ...] = ()
+    lift: tuple[Lift, ...] = field((), doc="wheels lifted off the drum (commissioning: the free wheel shows its inertia)")
     faults: tuple[FaultConfig, ...] = ()
+    plant_preset: str | None = field(None, doc="a member of the plant family (configs/plants/NAME.yaml, plant-node plants) under this scenario's plant: overrides")
     expect_faults: tuple[str, ...] = field((), doc="controller fault codes (ABS_STATUS.FaultCode) this scenario provokes; a run that latches any other fails")
     plant: dict[str, Any] = field(default_factory=dict, doc="overrides of the plant config")
     controller: dict[str, Any] = field(default_factory=dict, doc="overrides of the controller config")
@@ -278,15 +317,41 @@ def find_scenario(name_or_path: str) -> Path:
     raise ConfigError(f"{name_or_path}: no such scenario file (known: {names})")
 
 
+def plants_dir() -> Path:
+    return data_dir("configs") / "plants"
+
+
+def plant_preset(name: str) -> dict[str, Any]:
+    """A member of the plant family as a config fragment (``configs/plants/NAME.yaml``)."""
+    path = plants_dir() / f"{name}.yaml"
+    if not path.is_file():
+        names = ", ".join(sorted(x.stem for x in plants_dir().glob("*.yaml")))
+        raise ConfigError(f"plant_preset: no plant {name!r} in the family (known: {names})")
+    raw = cfgmod.read_yaml(path) or {}
+    cfgmod.build(PlantConfig, raw, str(path))
+    return raw
+
+
+def plant_layers(base: dict[str, Any], scenario: Scenario) -> dict[str, Any]:
+    """The plant a scenario runs: the plant config file, then the scenario's family member
+    (``plant_preset``), then its own ``plant:`` overrides."""
+    raw = dict(base)
+    if scenario.plant_preset:
+        raw = deep_merge(raw, plant_preset(scenario.plant_preset))
+    return deep_merge(raw, scenario.plant)
+
+
 def load_plant(path: str | Path | None = None, scenario: Scenario | None = None, scenario_src: str = "") -> PlantConfig:
-    """Plant config from ``path`` (default configs/plant.yaml), with a scenario's overrides."""
+    """Plant config from ``path`` (default configs/plant.yaml), with a scenario's family
+    member and overrides."""
     p = Path(path) if path is not None else default_plant_path()
     raw = cfgmod.read_yaml(p) or {}
+    if not isinstance(raw, dict):
+        raise ConfigError(f"{p}: (top level): expected a mapping")
     base = cfgmod.build(PlantConfig, raw, str(p))
-    if scenario is None or not scenario.plant:
+    if scenario is None or not (scenario.plant or scenario.plant_preset):
         return base
-    merged = deep_merge(raw if isinstance(raw, dict) else {}, scenario.plant)
-    return cfgmod.build(PlantConfig, merged, f"{scenario_src or 'scenario'}: plant")
+    return cfgmod.build(PlantConfig, plant_layers(raw, scenario), f"{scenario_src or 'scenario'}: plant")
 
 
 def load_scenario(name_or_path: str | Path) -> tuple[Scenario, Path]:

@@ -100,6 +100,7 @@ Q_K_APPLY = 14  # bar/s/sqrt(bar)
 Q_K_RELEASE = 15
 Q_K_CHECK = 16
 Q_PUMP = 17  # pump pressure the inlet valves see while active (antispin), bar
+Q_ACT_MODEL = 18  # actuator: 0 PWM solenoid valves with orifice flow, 1 pressure-rate (an integrator)
 QW = 20  # first per-wheel parameter; wheel i at QW + i * QW_N
 QW_N = 16
 QW_N_LOAD = 0  # normal load, N
@@ -110,6 +111,8 @@ QW_KB = 4  # brake gain, N m / bar
 QW_MODEL = 5  # tyre model id
 QW_P1 = 6  # tyre parameters p1..p4 at QW_P1 .. QW_P1 + 3
 QW_DRIVE = 10  # drive torque, N m
+QW_RATE_APPLY = 11  # rate model: pressure rate at full apply duty, bar/s
+QW_RATE_RELEASE = 12  # rate model: at full release duty, bar/s
 NQ = QW + 2 * QW_N
 
 # ---- valve command C (per wheel i at 3 * i) -------------------------------
@@ -191,6 +194,7 @@ def advance(S: np.ndarray, Q: np.ndarray, C: np.ndarray, pitch: np.ndarray, n: i
     lam = Q[Q_LAMINAR]
     pres = Q[Q_PRES]
     pwm_t = Q[Q_PWM_T]
+    rate_model = Q[Q_ACT_MODEL] > 0.5
     teeth = pitch.shape[1]
     F = np.zeros(2)
     dFv = np.zeros(2)
@@ -208,6 +212,9 @@ def advance(S: np.ndarray, Q: np.ndarray, C: np.ndarray, pitch: np.ndarray, n: i
             if C[c + C_PASSIVE] > 0.5:
                 u_in = 1.0
                 u_out = 0.0
+            elif rate_model:  # the duty acts as a continuous rate command (no PWM ripple)
+                u_in = C[c + C_APPLY]
+                u_out = C[c + C_RELEASE]
             else:
                 u_in = (_cum_on(t + h, C[c + C_APPLY], pwm_t) - _cum_on(t, C[c + C_APPLY], pwm_t)) / h
                 u_out = (_cum_on(t + h, C[c + C_RELEASE], pwm_t) - _cum_on(t, C[c + C_RELEASE], pwm_t)) / h
@@ -217,12 +224,24 @@ def advance(S: np.ndarray, Q: np.ndarray, C: np.ndarray, pitch: np.ndarray, n: i
             supply = pmc
             if C[c + C_PASSIVE] < 0.5 and Q[Q_PUMP] > pmc:
                 supply = Q[Q_PUMP]  # the active valve block connects the pump (traction control)
-            q = Q[Q_K_APPLY] * S[SI + i] * _orifice(supply - p, lam)
-            if p > supply:
-                q -= Q[Q_K_CHECK] * _orifice(p - supply, lam)
-            if p > pres:
-                q -= Q[Q_K_RELEASE] * S[SO + i] * _orifice(p - pres, lam)
-            p += h * q
+            if rate_model:
+                # pressure-rate hydraulics: dp/dt = rate_apply * inlet - rate_release * outlet,
+                # never above the supply (the master cylinder or the pump); above it (pedal
+                # released) the pressure follows the supply down at the release rate
+                qb = QW + i * QW_N
+                inc = h * Q[qb + QW_RATE_APPLY] * S[SI + i]
+                if p + inc > supply:
+                    inc = supply - p if supply > p else 0.0
+                p += inc - h * Q[qb + QW_RATE_RELEASE] * S[SO + i]
+                if p > supply:
+                    p = max(supply, p - h * Q[qb + QW_RATE_RELEASE])
+            else:
+                q = Q[Q_K_APPLY] * S[SI + i] * _orifice(supply - p, lam)
+                if p > supply:
+                    q -= Q[Q_K_CHECK] * _orifice(p - supply, lam)
+                if p > pres:
+                    q -= Q[Q_K_RELEASE] * S[SO + i] * _orifice(p - pres, lam)
+                p += h * q
             if p < pres:
                 p = pres
             S[P + i] = p

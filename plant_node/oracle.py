@@ -30,7 +30,7 @@ class IdealOracle:
     ) -> None:
         self.plant, self.h = plant, h
         self.surfaces = SurfaceSchedule(plant, scenario)
-        self.m = plant.drum.equivalent_mass_kg
+        self.m = plant.mass_kg
         self.loads = (plant.front.normal_load_n, plant.rear.normal_load_n)
         self.t, self.v, self.x = t0, v0, x0
         self.x0 = x0

@@ -131,8 +131,11 @@ class PlantFrames:
             if f.kind == "bus_error" and id(f) not in self._errors_sent:
                 self._errors_sent.add(id(f))
                 out.append(error_frame(f.conditions))
+        dropout = cell.plant.sensors.dropout
         for name in names:
             sig = self.signals(name)
+            if dropout > 0 and name == "WHEEL_SPEEDS" and cell.rng.random() < dropout:
+                continue  # this cycle's wheel speeds are lost
             msg = self._encode(name, sig, [f for f in faults if f.kind in WIRE_FAULTS and _applies(f.message, name, self.sensor_names)])
             if msg is not None:
                 out.append(msg)

@@ -32,7 +32,8 @@ class Sensors:
         self.accel_frozen: float | None = None
 
     def _wheel_speed(self, i: int) -> tuple[float, int]:
-        """Speed from the time between the edges seen since the last reading."""
+        """Toothed wheel: the speed from the time between the edges seen since the last
+        reading (held, then decaying, while none comes); ideal or noisy: the true speed."""
         c = self.cell
         cfg = c.plant.sensors.wheel_speed
         sen = self.wheels[i]
@@ -40,9 +41,14 @@ class Sensors:
         n = int(c.S[core.N_EDGES + i])
         c.S[core.N_EDGES + i] = 0.0
         wheel = WHEELS[i]
-        if any(f.wheel == wheel for f in c.faults("wheel_dropout")):
+        dead = any(f.wheel == wheel for f in c.faults("wheel_dropout"))
+        if dead:
             n = 0
-        if n > 0:
+        if cfg.model != "toothed":  # the true speed at the reading (ideal), plus noise (noisy)
+            sen.omega = 0.0 if dead else float(c.S[core.W + i])
+            if cfg.model == "noisy" and cfg.noise_rad_s_rms > 0 and not dead:
+                sen.omega += c.gauss() * cfg.noise_rad_s_rms
+        elif n > 0:
             t_last = float(c.S[core.T_EDGE + i])
             if cfg.jitter_us > 0:
                 t_last += c.gauss() * cfg.jitter_us * 1e-6

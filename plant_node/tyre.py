@@ -89,6 +89,16 @@ def _peak(model: int, p: tuple[float, float, float, float]) -> tuple[float, floa
     return s, mu_of(model, p[0], p[1], p[2], p[3], s)
 
 
+PEAK_C = 1.6  # shape factor of the curves made from a peak: locked mu about 0.7 of the peak
+
+
+def peak_surface(slip: float, mu: float, name: str = "custom") -> Surface:
+    """A magic-formula curve (E = 0) with its maximum ``mu`` at slip ``slip``:
+    D sin(C atan(B s)) peaks where C atan(B s) = pi/2."""
+    b = math.tan(math.pi / (2.0 * PEAK_C)) / slip
+    return Surface(name, "magic_formula", (b, PEAK_C, mu, 0.0))
+
+
 PRESETS: dict[str, Surface] = {
     s.name: s
     for s in (

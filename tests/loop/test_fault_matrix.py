@@ -155,7 +155,8 @@ def test_plant_restarted_mid_stop(rig, contract):
     f = tap.wait(lambda m: m.arbitration_id == st_id and _dec(contract, m)["State"] == "FAULT", 2, since=last_ws)
     assert f is not None, "the controller did not fault when the plant stopped"
     code = _dec(contract, f)["FaultCode"]
-    assert str(code) == "WHEEL_SPEED_TIMEOUT", code
+    # every input stopped at once: the first of their timeouts the controller sees names it
+    assert str(code) in ("WHEEL_SPEED_TIMEOUT", "MOTION_TIMEOUT", "BRAKE_STATUS_TIMEOUT"), code
     # the watchdog step runs on the period; 3 periods of timeout plus scheduling slack
     assert f.timestamp - last_ws <= 3 * PERIOD + 0.010, f.timestamp - last_ws
     t_fault = f.timestamp

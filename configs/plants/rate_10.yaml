@@ -1,0 +1,2 @@
+description: "Pressure-rate hydraulics, 10 N m/ms at full duty, 4 ms solenoid lag"
+hydraulics: {model: rate, apply_rate_nm_per_ms: 10, release_rate_nm_per_ms: 10, lag_ms: 4.0}

@@ -1,0 +1,2 @@
+description: "5 % of the wheel-speed frames lost"
+sensors: {dropout: 0.05}
