@@ -2,9 +2,9 @@
 
 from abs_common.cli import command
 
-from .subcommands import monitor, replay, run
+from .subcommands import identify, monitor, replay, run
 
-main, build_parser = command("abs-node", __doc__, (run, replay, monitor))
+main, build_parser = command("abs-node", __doc__, (run, replay, monitor, identify))
 
 if __name__ == "__main__":
     main()

@@ -375,18 +375,19 @@ class BangBang:
 
 
 # the commissioning excitation's phases (abs_node.identify reads them back from the log)
-EX_RELEASE, EX_STEP, EX_HOLD, EX_RELEASE2, EX_RAMP_UP, EX_RAMP_DOWN, EX_WAIT, EX_SLOW, EX_DONE = range(9)
+EX_RELEASE, EX_STEP, EX_HOLD, EX_RELEASE2, EX_SETTLE, EX_RAMP_UP, EX_RAMP_DOWN, EX_WAIT, EX_SLOW, EX_DONE = range(10)
 
 
 class Excitation:
     """The valve sequence of a commissioning run (``law: commission``), per wheel, from the
     pedal application on; each phase ends on the measured pressure or a time limit:
 
-    - release to 0 bar; a step to STEP_BAR at full apply (the command-to-pressure delay)
-      and a hold while the wheel keeps half its speed (with the wheel lifted: its free
-      deceleration under the measured pressure, b3);
-    - release; a full-apply ramp to the supply pressure and a full-release ramp to 0 (the
-      actuator's torque rate over the pressure range);
+    - release to 0 bar for at least COAST_S (the lifted wheel coasts: its viscous
+      friction); a step at full apply to STEP_NM of brake torque and a hold while the
+      wheel keeps half its speed (its free deceleration under the measured pressure, b3);
+    - release; the valves closed for SETTLE_S; a full-apply ramp to the supply pressure
+      (from closed valves: the command-to-pressure delay) and a full-release ramp to 0
+      (the actuator's torque rate over the pressure range);
     - released until ``slow_after_s`` (the wheel back on the drum and up to speed), then a
       slow apply (a torque rate of SLOW_NM_PER_MS) until the wheel has passed the
       friction peak (slip beyond PAST_PEAK), then released (the tyre's peak slip).
@@ -394,8 +395,10 @@ class Excitation:
 
     updates_omega_prev = False
     always_active = True
-    STEP_BAR = 2.0
-    HOLD_S = 0.3
+    COAST_S = 0.25
+    STEP_NM = 40.0
+    HOLD_S = 0.4
+    SETTLE_S = 0.1
     SLOW_NM_PER_MS = 1.0
     PAST_PEAK = -0.45
 
@@ -421,14 +424,16 @@ class Excitation:
         def to(phase: int) -> None:
             st.phase, st.lam = phase, t
 
-        if ph == EX_RELEASE and (p < 0.3 or since > 1.0):
+        if ph == EX_RELEASE and ((p < 0.3 and since >= self.COAST_S) or since > 1.0):
             to(EX_STEP)
-        elif ph == EX_STEP and (p >= self.STEP_BAR or since > 3.0):
+        elif ph == EX_STEP and (p * inp.brake_gain >= self.STEP_NM or since > 3.0):
             to(EX_HOLD)
             st.avg_hist = [inp.x2]  # the free wheel's speed as the hold begins
         elif ph == EX_HOLD and (since >= self.HOLD_S or inp.x2 < 0.5 * st.avg_hist[0]):
             to(EX_RELEASE2)
         elif ph == EX_RELEASE2 and (p < 0.3 or since > 1.5):
+            to(EX_SETTLE)
+        elif ph == EX_SETTLE and since >= self.SETTLE_S:
             to(EX_RAMP_UP)
             st.v_prev = p
         elif ph == EX_RAMP_UP and since > 0.05 and (since > 3.0 or p >= 0.9 * inp.supply_bar):
@@ -438,12 +443,12 @@ class Excitation:
             to(EX_WAIT)
         elif ph == EX_WAIT and t >= self.slow_after_s:
             to(EX_SLOW)
-        elif ph == EX_SLOW and (inp.lam < self.PAST_PEAK or since > 6.0):
+        elif ph == EX_SLOW and (inp.lam < self.PAST_PEAK or since > 10.0):
             to(EX_DONE)
         ph = st.phase
         if ph in (EX_STEP, EX_RAMP_UP):
             u = 1.0
-        elif ph == EX_HOLD:
+        elif ph in (EX_HOLD, EX_SETTLE):
             u = 0.0
         elif ph == EX_SLOW:
             # about SLOW_NM_PER_MS of torque rate, from the apply rate the ramp showed

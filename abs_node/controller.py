@@ -65,7 +65,7 @@ class WheelController:
         lam = slip_braking(x1, x2)
         if m.fresh and self.alpha < 1.0:
             lam = c.lam_f = c.lam_f + self.alpha * (lam - c.lam_f) if c.active else lam
-        if self.law is None or not m.fresh:  # no law, or no new sample: hold (or stay passive)
+        if self.law is None or not (m.fresh or self.law.always_active):  # no law, or no new sample: hold
             return lam, 0.0
         wp = self.wheel
         if self.law.always_active:  # the commissioning excitation: from the pedal application on

@@ -11,11 +11,14 @@ friction peak. From its log this module estimates, per wheel:
   b3 kb and b3 c (kb, the brake gain, is the controller config's);
 - the actuator's torque rate at full duty, kb dp/dt, on the ramps, over the pressure
   range from 10 % to 90 % of the ramp's top: its minimum and maximum, apply and release;
-- the command-to-pressure delay: the dead time that explains the ramp's first rise
-  (latency, solenoid lag and sampling together);
+- the command-to-pressure delay: the dead time and the first-order lag that explain the
+  ramp's rise from closed valves (command latency, solenoid);
+- the rolling radius: the speed reference over the wheel speed, rolling free on the
+  drum before the slow apply;
 - the tyre's peak slip: where the wheel's tyre force, (dw/dt / b3 + kb p + c w) / r,
   is largest on the slow apply, the slip taken against the speed reference (the drum
-  speed in the test cell).
+  speed in the test cell); not given where the slip never ran on past a peak (a brake
+  too weak to lock the wheel).
 
 ``fragment`` turns the result into the controller's constants: ``b3_hat`` the wheels'
 mean b3, ``ga_hat`` such that the largest beta is the paper's 1.2 (so ``beta_range``
@@ -51,8 +54,9 @@ class WheelFound:
     apply_nm_per_ms: tuple[float, float] | None = None  # (min, max) over the pressure range
     release_nm_per_ms: tuple[float, float] | None = None
     pressure_range_bar: tuple[float, float] | None = None
-    delay_ms: float | None = None
+    delay_ms: tuple[float, float] | None = None  # (dead time, first-order lag) from command to pressure
     peak_slip: float | None = None  # magnitude
+    radius_m: float | None = None  # rolling radius: the speed reference over the wheel speed, rolling free
     notes: list[str] = field(default_factory=list)
 
     def rates(self) -> tuple[float, float] | None:
@@ -91,10 +95,15 @@ def _after(segs: list, start: float, pred) -> tuple[float, float, float] | None:
     return None
 
 
-def identify(data: LogData, cfg: AbsConfig) -> Identification:
+def identify(data: LogData, cfg: AbsConfig, contract: Any = None) -> Identification:
     for name in ("WHEEL_SPEEDS", "BRAKE_STATUS", "VALVE_CMD"):
         if not data.has(name):
             raise IdentifyError(f"no {name} frames in the log")
+    diag = data.series.get("ABS_DIAG")
+    if contract is not None and diag is not None and len(diag):
+        laws = {contract.choice_name("ABS_DIAG", "ControllerType", int(v)) for v in set(diag.get("ControllerType"))}
+        if "COMMISSION" not in laws:
+            raise IdentifyError(f"no commissioning run: the controller ran the {', '.join(sorted(laws)).lower()} law (controller.law: commission)")
     return Identification([_wheel(data, cfg, i) for i in range(2)])
 
 
@@ -111,17 +120,21 @@ def _wheel(data: LogData, cfg: AbsConfig, i: int) -> WheelFound:
     step = _after(segs, -1.0, lambda x: x == 1.0)
     if step is None:
         raise IdentifyError(f"{WHEELS[i]} wheel: no commissioning sequence in the log (controller.law: commission)")
+    coast = segs[segs.index(step) - 1] if segs.index(step) > 0 and segs[segs.index(step) - 1][0] == -1.0 else None
     hold = _after(segs, step[2], lambda x: x == 0.0)
     rel2 = _after(segs, hold[2], lambda x: x == -1.0) if hold else None
     ramp_up = _after(segs, rel2[2], lambda x: x == 1.0) if rel2 else None
     ramp_down = _after(segs, ramp_up[2], lambda x: x == -1.0) if ramp_up else None
-    slow = _after(segs, ramp_down[2], lambda x: 0.0 < x < 1.0) if ramp_down else None
+    slow = _after(segs, ramp_down[2], lambda x: x > 0.0) if ramp_down else None
     tp, p = bs.t, bs.get("CaliperPressure" + sfx)
     tw, w = ws.t, ws.get("WheelSpeed" + sfx)
     dt = float(np.median(np.diff(tw)))
-    # ---- b3 and viscous friction: the free wheel, from the step to the end of the release
+    # ---- b3 and viscous friction: the free wheel while it coasts released and during the
+    # hold (the pressure settled)
     if hold and rel2:
-        m = (tw >= step[1]) & (tw <= rel2[2])
+        m = (tw >= hold[1] + 3 * dt) & (tw <= hold[2])
+        if coast:
+            m |= (tw >= coast[1] + 0.1) & (tw <= coast[2])
         k = np.nonzero(m)[0]
         k = k[(k > 0) & (k < len(w) - 1)]
         wdot = (w[k + 1] - w[k - 1]) / (tw[k + 1] - tw[k - 1])
@@ -145,9 +158,15 @@ def _wheel(data: LogData, cfg: AbsConfig, i: int) -> WheelFound:
         found.delay_ms = d_eq
         if ramp_down:
             found.release_nm_per_ms, _ = _rate(tp, p, ramp_down, lo, hi, kb, rising=False)
+    # ---- the rolling radius: the last 0.3 s before the slow apply, back on the drum, released
+    vm = data.series.get("VEHICLE_MOTION")
+    if slow and vm is not None and len(vm):
+        m = (tw >= slow[1] - 0.3) & (tw < slow[1]) & (w > 5.0)
+        if np.count_nonzero(m) >= 10:
+            found.radius_m = float(np.median(np.interp(tw[m] - 0.5 * dt, vm.t, vm.get("DrumSpeed")) / w[m]))
+            r = found.radius_m
     # ---- the peak slip, on the slow apply with the wheel on the drum
-    if slow and found.b3 and data.has("VEHICLE_MOTION"):
-        vm = data["VEHICLE_MOTION"]
+    if slow and found.b3 and vm is not None and len(vm):
         m = (tw >= slow[1]) & (tw <= slow[2] + 0.05)
         k = np.nonzero(m)[0]
         k = k[(k > 0) & (k < len(w) - 1)]
@@ -160,36 +179,82 @@ def _wheel(data: LogData, cfg: AbsConfig, i: int) -> WheelFound:
             f_s = np.convolve(force, np.ones(5) / 5, mode="same")
             band = (slip < -0.005) & (slip > -0.45)
             if np.any(band):
-                j = np.argmax(np.where(band, f_s, -np.inf))
-                found.peak_slip = float(-slip[j])
+                j = int(np.argmax(np.where(band, f_s, -np.inf)))
+                past = slip[j:] < 1.5 * slip[j]  # the slip ran on beyond the peak: the force fell
+                if np.any(past) and np.min(f_s[j:][past]) < 0.97 * f_s[j]:
+                    found.peak_slip = float(-slip[j])
+                else:
+                    found.notes.append(f"peak slip: not passed (the slip reached {-slip.min():.3f}; the brake could not lock the wheel?)")
     return found
 
 
-def _rate(tp, p, seg, lo: float, hi: float, kb: float, rising: bool) -> tuple[tuple[float, float] | None, float | None]:  # noqa: ANN001
-    """(min, max) of kb |dp/dt| in N m/ms where lo <= p <= hi on a ramp, and (rising) the
-    equivalent dead time in ms."""
+def _rate(tp, p, seg, lo: float, hi: float, kb: float, rising: bool) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:  # noqa: ANN001
+    """(min, max) of kb |dp/dt| in N m/ms where lo <= p <= hi on a full-duty ramp, and
+    (rising) the equivalent dead time in ms (latency and solenoid lag: the pressure's
+    asymptote p0 + R (t - d)).
+
+    Slopes are least-squares fits over windows spanning at least 3 bar (a slow actuator
+    moves less than the sensor's resolution per period), past the solenoid's lag (from
+    where the rate first comes within 10 % of its largest)."""
     m = (tp >= seg[1]) & (tp <= seg[2] + 0.02)
     t, q = tp[m], p[m]
-    if len(t) < 4:
+    if len(t) < 5:
         return None, None
-    slope = np.diff(q) / np.diff(t)
-    mid = 0.5 * (q[1:] + q[:-1])
-    tm = 0.5 * (t[1:] + t[:-1])
-    keep = (mid >= lo) & (mid <= hi) & (tm >= seg[1] + 0.012)  # past the solenoid's first response
-    if rising:
-        keep &= slope > 0
-    else:
-        keep &= slope < 0
-    if np.count_nonzero(keep) < 2:
+    p0 = float(np.interp(seg[1], tp, p))  # the pressure when the command changed
+    mid = (q >= lo) & (q <= hi)
+    if np.count_nonzero(mid) < 3:
         return None, None
-    rates = np.abs(slope[keep]) * kb / 1000.0
+    r_avg = abs(np.polyfit(t[mid], q[mid], 1)[0])
+    dt = float(np.median(np.diff(t)))
+    n = int(min(max(3, math.ceil(3.0 / max(r_avg * dt, 1e-9))), max(3, len(t) // 3)))
+    half = n // 2
+    centres, slopes, levels = [], [], []
+    for c in range(half, len(t) - half):
+        sl = np.polyfit(t[c - half:c + half + 1], q[c - half:c + half + 1], 1)[0]
+        centres.append(t[c])
+        slopes.append(sl)
+        levels.append(q[c])
+    if not slopes:
+        return None, None
+    tc, sl, lv = np.asarray(centres), np.asarray(slopes), np.asarray(levels)
+    mag = np.abs(sl) * (1.0 if rising else 1.0)
+    good_sign = sl > 0 if rising else sl < 0
+    settled = tc >= tc[int(np.argmax(mag >= 0.9 * mag[good_sign].max()))] if np.any(good_sign) else np.zeros(len(tc), bool)
+    keep = settled & good_sign & (lv >= lo) & (lv <= hi)
+    if np.count_nonzero(keep) < 1:
+        return None, None
+    rates = mag[keep] * kb / 1000.0
     delay = None
     if rising:
-        # the dead time that explains the rise: t - (p - p0) / rate at the first kept sample
-        k = int(np.nonzero(keep)[0][0]) + 1
-        rate0 = float(np.abs(slope[keep][0]))
-        delay = max(0.0, (t[k] - seg[1]) - (q[k] - q[0]) / rate0) * 1000.0 if rate0 > 0 else None
-    return (float(rates.min()), float(rates.max())), (round(delay, 2) if delay is not None else None)
+        delay = _dead_time_and_lag(t, q, seg[1], p0)
+    return (float(rates.min()), float(rates.max())), delay
+
+
+def _dead_time_and_lag(t: np.ndarray, q: np.ndarray, t_cmd: float, p0: float) -> tuple[float, float] | None:
+    """(dead time, lag) in ms of the ramp's rise from closed valves: the best fit of
+    p0 + R g(t - t_cmd - d), g(s) = s - tau (1 - exp(-s/tau)) (a rate R behind a
+    first-order lag tau and a pure delay d), over the ramp's first half (a valve's rate
+    falls with the pressure beyond)."""
+    top = float(q.max())
+    e = q <= p0 + 0.5 * (top - p0)
+    s_all, y = t[e] - t_cmd, q[e] - p0
+    if len(y) < 3:
+        return None
+    best = None
+    for tau in np.arange(0.0, 0.0505, 0.0005):
+        for d in np.arange(0.0, 0.0205, 0.0005):
+            s = np.maximum(s_all - d, 0.0)
+            g = s - tau * (1.0 - np.exp(-s / tau)) if tau > 0 else s
+            gg = float(g @ g)
+            if gg <= 0:
+                continue
+            rate = float(g @ y) / gg
+            err = float(np.sum((y - rate * g) ** 2))
+            if best is None or err < best[0]:
+                best = (err, d, tau)
+    if best is None:
+        return None
+    return round(best[1] * 1000.0, 2), round(best[2] * 1000.0, 2)
 
 
 def fragment(found: Identification, cfg: AbsConfig) -> dict[str, Any]:
@@ -207,8 +272,13 @@ def fragment(found: Identification, cfg: AbsConfig) -> dict[str, Any]:
         c["ga_hat_nm_per_ms"] = round(ga_hat, 4)
         c["beta_range"] = [round(max(lo, 0.001), 4), BETA_HI]
     for name, w in zip(WHEELS, found.wheels):
+        wheel: dict[str, Any] = {}
+        if w.radius_m:
+            wheel["radius_m"] = round(w.radius_m, 4)
         if w.peak_slip:
-            out[name] = {"target_slip": round(-w.peak_slip, 4)}
+            wheel["target_slip"] = round(-w.peak_slip, 4)
+        if wheel:
+            out[name] = wheel
     return out
 
 
@@ -220,11 +290,11 @@ def table(found: Identification) -> str:
             return "-".join(fmt.format(v) for v in x)
         return fmt.format(x)
 
-    lines = [f"{'wheel':<7}{'b3 1/(kg m^2)':>14}{'viscous N m s':>14}{'apply N m/ms':>15}{'release N m/ms':>16}{'over bar':>13}{'delay ms':>10}{'peak slip':>10}"]
+    lines = [f"{'wheel':<7}{'b3 1/(kg m^2)':>14}{'viscous N m s':>14}{'apply N m/ms':>15}{'release N m/ms':>16}{'over bar':>13}{'delay+lag ms':>14}{'radius m':>10}{'peak slip':>10}"]
     for name, w in zip(WHEELS, found.wheels):
         lines.append(
             f"{name:<7}{f(w.b3):>14}{f(w.viscous_nms, '{:.3f}'):>14}{f(w.apply_nm_per_ms, '{:.2f}'):>15}{f(w.release_nm_per_ms, '{:.2f}'):>16}"
-            f"{f(w.pressure_range_bar, '{:.0f}'):>13}{f(w.delay_ms, '{:.1f}'):>10}{f(w.peak_slip):>10}"
+            f"{f(w.pressure_range_bar, '{:.0f}'):>13}{f(w.delay_ms, '{:.1f}'):>14}{f(w.radius_m, '{:.4f}'):>10}{f(w.peak_slip):>10}"
         )
         lines += [f"  {name}: {n}" for n in w.notes]
     return "\n".join(lines)
