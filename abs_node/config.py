@@ -14,6 +14,7 @@ from abs_common.netcfg import BusConfig, RealtimeConfig, SecurityConfig, WireCon
 from .stability import check_kv_dt
 
 LAWS = ("robust", "smc", "smc_minor_loop", "smc_boundary_layer", "rule_based", "bang_bang", "commission", "none")
+CONTROL_LAWS = tuple(law for law in LAWS if law != "commission")  # the laws that brake (commission excites)
 
 
 @dataclass(frozen=True)
@@ -84,10 +85,10 @@ class EstimatorConfig:
 class RuleBasedConfig:
     """Classical apply/hold/release ABS (in the style of the Bosch phases)."""
 
-    decel_threshold_g: float = field(1.6, gt=0, doc="-a: wheel deceleration that ends the apply phase")
-    accel_threshold_g: float = field(1.0, gt=0, doc="+a: wheel acceleration that ends the release phase hold")
-    release_slip: float = field(0.15, gt=0, lt=1, doc="slip magnitude that starts the release")
-    reapply_duty: float = field(0.3, gt=0, le=1, doc="pulsed reapply duty")
+    decel_threshold_g: float = field(1.0, gt=0, doc="-a: wheel deceleration that ends the apply phase")
+    accel_threshold_g: float = field(0.5, gt=0, doc="+a: wheel acceleration that ends the release phase hold")
+    release_slip: float | Literal["target"] = field("target", gt=0, lt=1, doc="slip magnitude that starts the release; target: the wheel's target slip (the same constant every law gets)")
+    reapply_duty: float = field(0.05, gt=0, le=1, doc="pulsed reapply duty")
 
 
 @dataclass(frozen=True)
@@ -95,7 +96,7 @@ class BangBangConfig:
     """The textbook slip-threshold law: the pressure rises at full rate while the slip is
     below its target, falls at full rate beyond it, and holds inside the deadband."""
 
-    deadband: float = field(0.01, ge=0, le=0.5, doc="slip band around the target in which the valves hold")
+    deadband: float = field(0.02, ge=0, le=0.5, doc="slip band around the target in which the valves hold")
 
 
 @dataclass(frozen=True)
@@ -163,4 +164,4 @@ def load_abs(path: str | Path | None = None, overrides: dict[str, Any] | None = 
     return cfgmod.override(base, overrides, f"{overrides_src or 'overrides'}: controller")
 
 
-__all__ = ["AbsConfig", "LAWS", "load_abs", "replace"]
+__all__ = ["AbsConfig", "CONTROL_LAWS", "LAWS", "load_abs", "replace"]

@@ -80,6 +80,7 @@ class Law(Protocol):
     rule-based baseline. ``update`` returns the signed valve duty in [-1, 1]."""
 
     updates_omega_prev: bool  # keeps WheelControlState.omega_prev itself while active
+    filtered: bool  # takes the low-passed slip (controller.slip_filter); a relay takes the latest
     always_active: bool  # active whenever the pedal is applied (no activation by slip, no exit by speed)
 
     def enter(self, st: "WheelControlState", mode: int, lam: float, x1: float, x2: float, tb_now: float, omega: float) -> None: ...
@@ -130,6 +131,7 @@ class SlipLaw:
     """
 
     updates_omega_prev = False
+    filtered = True
     always_active = False
 
     def __init__(self, cfg: AbsConfig, kv_dt: float) -> None:
@@ -303,13 +305,14 @@ class RuleBasedAbs:
     """
 
     updates_omega_prev = True
+    filtered = True
     always_active = False
 
     def __init__(self, cfg: AbsConfig) -> None:
         r = cfg.rule_based
         self.a_minus = r.decel_threshold_g * 9.80665
         self.a_plus = r.accel_threshold_g * 9.80665
-        self.release_slip = r.release_slip
+        self.release_slip = None if r.release_slip == "target" else r.release_slip
         self.reapply = r.reapply_duty
 
     def enter(self, st: WheelControlState, mode: int, lam: float, x1: float, x2: float, tb_now: float, omega: float) -> None:
@@ -320,9 +323,10 @@ class RuleBasedAbs:
         st.w = omega  # rule-based: w holds the wheel speed two periods back
 
     def update(self, st: WheelControlState, inp: LawInput) -> float:
-        return self.step(st, inp.lam, inp.x2, inp.radius_m, inp.dt)
+        return self.step(st, inp.lam, inp.x2, inp.radius_m, inp.dt, abs(inp.target))
 
-    def step(self, st: WheelControlState, lam: float, omega: float, radius: float, dt: float) -> float:
+    def step(self, st: WheelControlState, lam: float, omega: float, radius: float, dt: float, target: float = 0.15) -> float:
+        release = self.release_slip if self.release_slip is not None else target
         acc = (omega - st.w) * radius / (2.0 * dt)
         st.w = st.omega_prev
         st.omega_prev = omega
@@ -332,7 +336,7 @@ class RuleBasedAbs:
             if acc < -self.a_minus:
                 ph = 2
         elif ph == 2:
-            if slip > self.release_slip:
+            if slip > release:
                 ph = 3
             elif acc > -self.a_minus:
                 ph = 5
@@ -343,7 +347,7 @@ class RuleBasedAbs:
             if acc < self.a_plus:
                 ph = 5
         elif ph == 5:
-            if slip > self.release_slip:
+            if slip > release:
                 ph = 3
             elif acc < -self.a_minus:
                 ph = 2
@@ -358,6 +362,7 @@ class BangBang:
     target by more than the deadband, -1 (release) while it is larger, 0 (hold) between."""
 
     updates_omega_prev = False
+    filtered = False
     always_active = False
 
     def __init__(self, cfg: AbsConfig) -> None:
@@ -394,6 +399,7 @@ class Excitation:
     """
 
     updates_omega_prev = False
+    filtered = True
     always_active = True
     COAST_S = 0.25
     STEP_NM = 40.0

@@ -63,7 +63,7 @@ class WheelController:
         x1 = v / self.radius
         x2 = m.omega[i]
         lam = slip_braking(x1, x2)
-        if m.fresh and self.alpha < 1.0:
+        if m.fresh and self.alpha < 1.0 and (self.law is None or self.law.filtered):
             lam = c.lam_f = c.lam_f + self.alpha * (lam - c.lam_f) if c.active else lam
         if self.law is None or not (m.fresh or self.law.always_active):  # no law, or no new sample: hold
             return lam, 0.0

@@ -2,9 +2,9 @@
 
 from abs_common.cli import command
 
-from .subcommands import compare, errsim, report, run, scenarios
+from .subcommands import campaign, compare, errsim, report, run, scenarios
 
-main, build_parser = command("abs-testcell", __doc__, (run, report, compare, scenarios, errsim))
+main, build_parser = command("abs-testcell", __doc__, (run, report, compare, campaign, scenarios, errsim))
 
 if __name__ == "__main__":
     main()

@@ -12,7 +12,7 @@ from typing import Any, Callable
 
 import numpy as np
 
-from abs_node.config import LAWS
+from abs_node.config import CONTROL_LAWS as LAWS
 
 from . import report
 from .inproc import run_inproc

@@ -212,6 +212,13 @@ def _wheel_metrics(data: LogData, t: np.ndarray, v: np.ndarray, k0: int, k1: int
             mode = cmd.get("Mode" + sfx)
             u = np.where(mode > 0.5, (cmd.get("ApplyDuty" + sfx) - cmd.get("ReleaseDuty" + sfx)) / 100.0, 1.0)
             w["duty_tv_per_s"] = _num(np.sum(np.abs(np.diff(u[mc]))) / dur) if np.sum(mc) > 1 else None
+            # the law as a relay: the share of active commands at full apply or full release,
+            # from 0.3 s after control started
+            on = mc & (mode > 0.5)
+            if w.get("control_start_s") is not None:
+                on &= cmd.t >= t_p + w["control_start_s"] + 0.3
+            sat = (cmd.get("ApplyDuty" + sfx) >= 99.9) | (cmd.get("ReleaseDuty" + sfx) >= 99.9)
+            w["duty_saturated_share"] = _num(np.count_nonzero(on & sat) / np.count_nonzero(on)) if np.any(on) else None
         if brake is not None and len(brake):
             mb = (brake.t >= t_p) & (brake.t <= t[k1])
             p = brake.get("CaliperPressure" + sfx)

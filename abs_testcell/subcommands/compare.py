@@ -9,7 +9,7 @@ from pathlib import Path
 from abs_common.cli import output_dir, subcommand
 from abs_common.bus import add_bus_arguments, spec_from_args
 from abs_common.errors import UserError
-from abs_node.config import LAWS
+from abs_node.config import CONTROL_LAWS as LAWS
 
 from ..compare import DEFAULT_SCENARIOS, run_compare
 from ..runner import resolved_configs, run_scenario

@@ -1,0 +1,41 @@
+"""abs-testcell campaign: every law on every member of the plant family, on Dask."""
+
+from __future__ import annotations
+
+import argparse
+import sys
+
+from abs_common.cli import output_dir, subcommand
+from abs_common.errors import UserError
+
+from ..campaign import load_spec, run_campaign
+
+
+def add_subparser(sub: argparse._SubParsersAction) -> None:
+    p = subcommand(sub, "campaign", help="a robustness campaign: laws x plant family x seeds, on a Dask cluster")
+    p.add_argument("spec", nargs="?", default="family", help="campaign YAML, or its name among the shipped ones (family, quick)")
+    p.add_argument("--out", required=True, help="output directory (results.jsonl, results.csv, summary.md, heatmap.png); an existing one is resumed")
+    p.add_argument("--workers", type=int, help="worker processes of the local cluster (default: one per CPU)")
+    p.add_argument("--scheduler", metavar="ADDR", help="an existing Dask scheduler, e.g. tcp://10.0.0.5:8786 (its workers need abs-testcell installed)")
+    p.add_argument("--no-plot", action="store_true")
+    p.set_defaults(func=_do)
+
+
+def _do(args: argparse.Namespace) -> int:
+    if args.workers is not None and args.workers < 1:
+        raise UserError(f"--workers {args.workers}: expected 1 or more")
+    if args.workers and args.scheduler:
+        raise UserError("--workers and --scheduler: the workers of an existing cluster are its own")
+    spec, path = load_spec(args.spec)
+    out = output_dir(args.out)
+    print(f"abs-testcell campaign {path.name}: {len(spec.members)} members x {len(spec.scenarios)} scenarios x "
+          f"{len(spec.laws)} laws x {len(spec.seeds)} seeds -> {out}", file=sys.stderr)
+    res = run_campaign(spec, out, scheduler=args.scheduler, workers=args.workers, progress=sys.stderr, plots=not args.no_plot)
+    errors = [r for r in res.rows if r.get("error")]
+    print(f"{res.ran} runs in {res.wall_s:.0f} s ({res.ran / res.wall_s if res.wall_s > 0 and res.ran else 0:.2f} runs/s"
+          f"{f' on {res.workers} workers' if res.workers else ''}), {res.resumed} resumed; {out}/summary.md", file=sys.stderr)
+    print((out / "summary.md").read_text(encoding="utf-8"))
+    if errors:
+        print(f"error: {len(errors)} runs failed, e.g. {errors[0]['member']}/{errors[0]['scenario']}/{errors[0]['law']}: {errors[0]['error']}", file=sys.stderr)
+        return 1
+    return 0

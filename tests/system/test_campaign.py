@@ -1,0 +1,97 @@
+"""The campaign on a real Dask cluster: a scheduler and two workers started as their own
+processes on localhost (the CLI a user would start on several machines)."""
+
+from __future__ import annotations
+
+import csv
+import socket
+import subprocess
+import sys
+import time
+from pathlib import Path
+
+import pytest
+
+from ..conftest import ROOT, run_py
+
+SPEC = """description: two members, one scenario, two laws
+members: [drum, rate_10]
+laws: [robust, bang_bang]
+seeds: [1]
+constants: identified
+scenarios:
+  short_dry: {initial_speed_mps: 12.0, pedal: {apply_at_s: 0.5}, surfaces: {front: dry_drum, rear: dry_drum}}
+"""
+
+
+def _free_port() -> int:
+    with socket.socket() as s:
+        s.bind(("127.0.0.1", 0))
+        return s.getsockname()[1]
+
+
+@pytest.fixture
+def cluster():
+    dask = str(Path(sys.executable).parent / "dask")
+    port = _free_port()
+    addr = f"tcp://127.0.0.1:{port}"
+    procs = [subprocess.Popen([dask, "scheduler", "--host", "127.0.0.1", "--port", str(port), "--no-dashboard"],
+                              stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT)]
+    for _ in range(2):
+        procs.append(subprocess.Popen([dask, "worker", addr, "--nthreads", "1", "--nworkers", "1", "--no-dashboard"],
+                                      stdout=subprocess.DEVNULL, stderr=subprocess.DEVNULL, cwd=ROOT))
+    from distributed import Client
+
+    try:
+        end = time.monotonic() + 60
+        while True:
+            try:
+                with Client(addr, timeout="5s") as c:
+                    c.wait_for_workers(2, timeout=60)
+                break
+            except OSError:
+                if time.monotonic() > end:
+                    raise
+                time.sleep(0.5)
+        yield addr
+    finally:
+        for p in procs[::-1]:
+            p.terminate()
+        for p in procs:
+            try:
+                p.wait(timeout=20)
+            except subprocess.TimeoutExpired:
+                p.kill()
+
+
+def test_campaign_through_a_scheduler_and_two_workers(cluster, tmp_path):
+    spec = tmp_path / "spec.yaml"
+    spec.write_text(SPEC)
+    out = tmp_path / "camp"
+    p = run_py(["-m", "abs_testcell.cli", "campaign", str(spec), "--out", str(out), "--scheduler", cluster, "--no-plot"], timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    rows = list(csv.DictReader(open(out / "results.csv")))
+    assert len(rows) == 4 and all(r["ok"] == "True" and float(r["efficiency"]) > 0.5 for r in rows), rows
+    assert len({r["worker_pid"] for r in rows}) == 2  # both workers ran cells
+    # every law of a member got the constants commissioning found on it
+    for m in ("drum", "rate_10"):
+        b3 = {r["b3_hat"] for r in rows if r["member"] == m}
+        assert len(b3) == 1 and abs(float(b3.pop()) - 1.4) < 0.2
+    assert (out / "constants" / "rate_10.yaml").exists()
+    robust = {r["member"]: float(r["efficiency"]) for r in rows if r["law"] == "robust"}
+    assert robust["drum"] > 0.95
+    # resumed: nothing runs again
+    q = run_py(["-m", "abs_testcell.cli", "campaign", str(spec), "--out", str(out), "--scheduler", cluster, "--no-plot"], timeout=300)
+    assert q.returncode == 0 and "0 runs in" in q.stderr and "4 resumed" in q.stderr, q.stderr[-1000:]
+    assert "| robust |" in (out / "summary.md").read_text()
+
+
+def test_campaign_bad_inputs(tmp_path):
+    p = run_py(["-m", "abs_testcell.cli", "campaign", "no_such_campaign", "--out", str(tmp_path / "x")])
+    assert p.returncode == 2 and "no such campaign file" in p.stderr
+    bad = tmp_path / "bad.yaml"
+    bad.write_text(SPEC.replace("members: [drum, rate_10]", "members: [drum, rate_1000]"))
+    p = run_py(["-m", "abs_testcell.cli", "campaign", str(bad), "--out", str(tmp_path / "x")])
+    assert p.returncode == 2 and "no plant 'rate_1000' in the family" in p.stderr, p.stderr
+    p = run_py(["-m", "abs_testcell.cli", "campaign", str(bad).replace("bad", "none"), "--out", str(tmp_path / "x"), "--workers", "0"])
+    assert p.returncode == 2 and "--workers 0" in p.stderr
