@@ -269,7 +269,8 @@ def read_messages(
     for name, (ts, vs) in rows.items():
         keys = vs[0].keys()
         data.series[name] = Series(
-            t=np.asarray(ts, dtype=float) - data.origin,
+            # (to the microsecond the logs carry: a difference to the epoch is not exact in floats)
+            t=np.round(np.asarray(ts, dtype=float) - data.origin, 6),
             sig={k: np.asarray([v[k] for v in vs], dtype=float) for k in keys},
         )
     if st.frames == 0:

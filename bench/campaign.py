@@ -17,14 +17,14 @@ from pathlib import Path
 
 from abs_testcell.campaign import CampaignSpec, run_campaign
 
-STOP = {"initial_speed_mps": 17.88, "pedal": {"apply_at_s": 0.2}, "surfaces": {"front": "dry_drum", "rear": "dry_drum"}}
+STOP = {"initial_speed_mps": 17.88, "pedal": {"apply_at_s": 1.7}, "surfaces": {"front": "dry_drum", "rear": "dry_drum"}}
 
 
 def main() -> None:
     ap = argparse.ArgumentParser()
     ap.add_argument("--runs", type=int, default=40)
     a = ap.parse_args()
-    out = {"benchmark": "campaign", "cpus": os.cpu_count(), "stop": "dry drum, 40 mph, pedal at 0.2 s (about 3.5 s simulated)", "workers": {}}
+    out = {"benchmark": "campaign", "cpus": os.cpu_count(), "stop": "dry drum, 40 mph, pedal at 1.7 s: a five-second run", "workers": {}}
     for n in (1, 2):
         spec = CampaignSpec(description="bench", members=("drum",), scenarios={"stop": STOP}, laws=("robust",),
                             seeds=tuple(range(1, a.runs + 1)), constants="shipped")

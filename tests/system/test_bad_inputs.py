@@ -185,6 +185,8 @@ CASES = [
          r"error: .*pedal\.release_at_s: 1 s comes before the pedal is fully applied"),
     Case("deadline_ms longer than the period", cli("abs-testcell", "run", "fig5_dry_slip010", "--out", "{T}/o12", "--abs-config", "{T}/abs_deadline.yaml"), 2,
          r"error: .*deadline_ms: 9 ms is longer than the period \(5 ms\)"),
+    Case("a beta range and kv that violate Eq. 13 (the node refuses to start)", cli("abs-node", "run", "--config", "{T}/abs_unstable.yaml", "-i", "virtual"), 2,
+         r"error: .*kv\*dt = 0\.5 is outside the stability bound of Eq\. 13b for beta up to 1\.9: 0 < kv\*dt < 0\.1053"),
     Case("YAML nested 5000 deep", cli("abs-testcell", "run", "fig5_dry_slip010", "--out", "{T}/o13", "--abs-config", "{T}/deep.yaml"), 2,
          r"error: .*deep\.yaml: nested too deeply to be a configuration"),
     # ---- output directories
@@ -237,6 +239,7 @@ def env(tmp_path_factory) -> Env:
         "abs_10ms.yaml": "period_ms: 10.0\n",
         "abs_deadline.yaml": "deadline_ms: 9.0\n",
         "abs_tight.yaml": "deadline_ms: 0.001\n",
+        "abs_unstable.yaml": "controller: {beta_range: [0.2, 1.9], kv_dt: 0.5}\n",
         "plant_short_wait.yaml": "timing: {lockstep_wait_ms: 300}\n",
         "deep.yaml": "[" * 5000 + "]" * 5000 + "\n",
         "long.yaml": "duration_s: 30\nend: duration\npedal: {apply_at_s: 1.5, ramp_s: 0.05}\n",
