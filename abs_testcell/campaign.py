@@ -274,6 +274,8 @@ def _run_todo(client, spec, out, todo, jsonl, done, res, progress) -> None:  # n
             fut = client.submit(run_cell, c.__dict__, spec.scenarios[c.scenario], over, pure=False)
         futures.append(fut)
     n_all = len(todo) + len(done)
+    tty = progress is not None and getattr(progress, "isatty", lambda: False)()
+    step = max(1, len(todo) // 20)
     t0 = time.perf_counter()
     with open(jsonl, "a", encoding="utf-8") as fh:
         for fut in as_completed(futures):
@@ -286,12 +288,16 @@ def _run_todo(client, spec, out, todo, jsonl, done, res, progress) -> None:  # n
                 rate = res.ran / max(1e-6, time.perf_counter() - t0)
                 left = (len(todo) - res.ran) / rate if rate > 0 else math.inf
                 bar = "#" * int(30 * len(done) / n_all)
-                progress.write(f"\r  [{bar:<30}] {len(done)}/{n_all} runs ({res.resumed} resumed), {rate:.1f} runs/s, {left / 60:.1f} min left ")
+                line = f"  [{bar:<30}] {len(done)}/{n_all} runs ({res.resumed} resumed), {rate:.1f} runs/s, {left / 60:.1f} min left "
+                if tty:
+                    progress.write("\r" + line)
+                elif res.ran == len(todo) or res.ran % step == 0:  # a file or a pipe: a line every 5 %
+                    progress.write(line.rstrip() + "\n")
                 progress.flush()
     for member, ctl in constants.items():
         if not isinstance(ctl, dict):
             (const_dir / f"{member}.yaml").write_text(yaml.safe_dump(ctl.result(), sort_keys=False), encoding="utf-8")
-    if progress is not None:
+    if progress is not None and tty:
         progress.write("\n")
 
 
@@ -325,36 +331,47 @@ def write_outputs(spec: CampaignSpec, out: Path, rows: list[dict[str, Any]], plo
             heatmaps(spec, rows, out)
 
 
+def _eff(r: dict[str, Any], key: str = "efficiency") -> float | None:
+    """A run's efficiency; a run that never stopped within its scenario's duration counts 0
+    (its distance grows without bound), so that a mean never hides it."""
+    v = r.get(key)
+    if v is None and r.get("ok") and r.get("stopped") is False:
+        return 0.0
+    return v
+
+
 def _cell_mean(rows, law, member, scenario, key="efficiency"):  # noqa: ANN001
-    return _mean([r.get(key) for r in rows if r["law"] == law and r["member"] == member and r["scenario"] == scenario])
+    return _mean([_eff(r, key) for r in rows if r["law"] == law and r["member"] == member and r["scenario"] == scenario])
 
 
 def summary(spec: CampaignSpec, rows: list[dict[str, Any]]) -> str:
     laws = [law for law in spec.laws if any(r["law"] == law for r in rows)]
     lines = [f"# Campaign: {spec.description or 'the plant family'}", "",
              f"{len(rows)} runs: {len(spec.members)} members x {len(spec.scenarios)} scenarios x {len(spec.laws)} laws x {len(spec.seeds)} seeds; "
-             f"constants: {spec.constants}. Efficiency: the oracle over the achieved distance, 0.8 v0 to 0.1 v0 (mean over scenarios and seeds).", ""]
-    lines.append("| law | efficiency | full stop | slip RMS | saturated share | locks/run | faults | errors |")
-    lines.append("|---|---:|---:|---:|---:|---:|---:|---:|")
+             f"constants: {spec.constants}. Efficiency: the oracle over the achieved distance, 0.8 v0 to 0.1 v0 (mean over scenarios and seeds; "
+             "a run that did not stop within its duration counts 0).", ""]
+    lines.append("| law | efficiency | full stop | slip RMS | saturated share | locks/run | faults | no stop | errors |")
+    lines.append("|---|---:|---:|---:|---:|---:|---:|---:|---:|")
     for law in laws:
         rr = [r for r in rows if r["law"] == law]
         lines.append(
-            f"| {law} | {_fmt(_mean([r.get('efficiency') for r in rr]))} | {_fmt(_mean([r.get('efficiency_full') for r in rr]))} | "
+            f"| {law} | {_fmt(_mean([_eff(r) for r in rr]))} | {_fmt(_mean([_eff(r, 'efficiency_full') for r in rr]))} | "
             f"{_fmt(_mean([r.get('slip_rms_error') for r in rr]), '{:.4f}')} | {_fmt(_mean([r.get('duty_saturated_share') for r in rr]), '{:.2f}')} | "
-            f"{_fmt(_mean([r.get('lock_events') for r in rr]), '{:.2f}')} | {sum(1 for r in rr if r.get('fault'))} | {sum(1 for r in rr if r.get('error'))} |"
+            f"{_fmt(_mean([r.get('lock_events') for r in rr]), '{:.2f}')} | {sum(1 for r in rr if r.get('fault'))} | "
+            f"{sum(1 for r in rr if r.get('ok') and r.get('stopped') is False)} | {sum(1 for r in rr if r.get('error'))} |"
         )
     lines += ["", "Efficiency per member (mean over scenarios and seeds):", ""]
     lines.append("| member | " + " | ".join(laws) + " | best |")
     lines.append("|---|" + "---:|" * (len(laws) + 1))
     for m in spec.members:
-        vals = [_mean([r.get("efficiency") for r in rows if r["law"] == law and r["member"] == m]) for law in laws]
+        vals = [_mean([_eff(r) for r in rows if r["law"] == law and r["member"] == m]) for law in laws]
         best = laws[int(np.nanargmax([v if v is not None else np.nan for v in vals]))] if any(v is not None for v in vals) else "-"
         lines.append(f"| {m} | " + " | ".join(_fmt(v) for v in vals) + f" | {best} |")
     lines += ["", "Efficiency per scenario (mean over members and seeds):", ""]
     lines.append("| scenario | " + " | ".join(laws) + " |")
     lines.append("|---|" + "---:|" * len(laws))
     for s in spec.scenarios:
-        vals = [_mean([r.get("efficiency") for r in rows if r["law"] == law and r["scenario"] == s]) for law in laws]
+        vals = [_mean([_eff(r) for r in rows if r["law"] == law and r["scenario"] == s]) for law in laws]
         lines.append(f"| {s} | " + " | ".join(_fmt(v) for v in vals) + " |")
     faults: dict[str, int] = {}
     for r in rows:

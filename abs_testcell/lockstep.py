@@ -55,6 +55,7 @@ class Lockstep:
         """One cycle; False once the plant has finished (its last frames are delivered)."""
         plant, node, on_frame = self.plant, self.node, self.on_frame
         now = int(round(plant.cell.cycle_time * 1e9))
+        final = plant.finished()  # these are the run's last frames (a stop within the latency closes its cycle first)
         answer: list[can.Message] = []
         try:
             for m0 in plant.cycle_frames():
@@ -78,7 +79,7 @@ class Lockstep:
                 if m.arbitration_id == plant.cmd_id:
                     plant.cell.advance(self.latency_s)
                 plant.command_received(m, now)
-            if plant.finished():
+            if final:
                 return False
             plant.close_cycle()
         except Exception as e:

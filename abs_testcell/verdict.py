@@ -194,11 +194,14 @@ def check(
     # ---- faults
     names = contract.message("ABS_STATUS").signals["FaultCode"].choices
     codes = status.get("FaultCode").astype(int)
+    ws = data.series.get("WHEEL_SPEEDS")
+    if ws is not None and len(ws):  # after the plant's last frame a timeout is the end of the run, not a finding
+        codes = codes[status.t <= ws.t[-1]]
     seen = []
     for code in dict.fromkeys(int(c) for c in codes[codes > 0]):
         name = names.get(code, str(code))
         if name not in expect.faults:
-            k = int(np.nonzero(codes == code)[0][0])
+            k = int(np.nonzero(codes == code)[0][0])  # (codes is a prefix of the status rows)
             seen.append(f"{name} at {status.t[k]:.3f} s")
     if seen:
         declared = ", ".join(expect.faults) or "none"

@@ -62,6 +62,9 @@ def run_lockstep(
     latency = node.plant.timing.command_latency_ms / 1000.0
     unanswered = 0
     while not stop.is_set():
+        # the run ends after the cycle whose frames went out finished (their final flag): a
+        # stop within the command latency closes its cycle first, so its final frames are sent
+        final = node.finished()
         frames = node.cycle_frames()
         _send(bus, node, frames)
         deadline = time.monotonic() + wait_s
@@ -87,7 +90,7 @@ def run_lockstep(
                 )
         if progress:
             progress(node)
-        if node.finished():
+        if final:
             break
         node.close_cycle()
     return node.stats
@@ -114,6 +117,7 @@ def run_realtime(
                 node.close_cycle()
             first = False
             if node.finished():
+                _send(bus, node, node.cycle_frames())  # the run's last frames: every message, the truth at the end
                 break
             _send(bus, node, node.cycle_frames())
             if progress:

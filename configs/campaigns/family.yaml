@@ -10,15 +10,15 @@ seeds: [1, 2, 3]
 constants: identified
 scenarios:
   # straight stops from 40 mph on tyres whose peaks span slip 0.05-0.25 and mu 0.1-1.2
-  peak005_mu12: {initial_speed_mps: 17.88, pedal: {apply_at_s: 1.0}, surfaces: {front: {model: peak, params: [0.05, 1.2]}, rear: {model: peak, params: [0.05, 1.2]}}}
-  peak010_mu06: {initial_speed_mps: 17.88, pedal: {apply_at_s: 1.0}, surfaces: {front: dry_drum, rear: dry_drum}}
-  peak020_mu08: {initial_speed_mps: 17.88, pedal: {apply_at_s: 1.0}, surfaces: {front: {model: peak, params: [0.2, 0.8]}, rear: {model: peak, params: [0.2, 0.8]}}}
-  peak025_mu03: {initial_speed_mps: 17.88, pedal: {apply_at_s: 1.0}, surfaces: {front: {model: peak, params: [0.25, 0.3]}, rear: {model: peak, params: [0.25, 0.3]}}}
-  peak010_mu01: {initial_speed_mps: 17.88, duration_s: 30.0, pedal: {apply_at_s: 1.0}, surfaces: {front: wet_drum, rear: wet_drum}}
+  peak005_mu12: {initial_speed_mps: 17.88, duration_s: 40.0, pedal: {apply_at_s: 1.0}, surfaces: {front: {model: peak, params: [0.05, 1.2]}, rear: {model: peak, params: [0.05, 1.2]}}}
+  peak010_mu06: {initial_speed_mps: 17.88, duration_s: 40.0, pedal: {apply_at_s: 1.0}, surfaces: {front: dry_drum, rear: dry_drum}}
+  peak020_mu08: {initial_speed_mps: 17.88, duration_s: 40.0, pedal: {apply_at_s: 1.0}, surfaces: {front: {model: peak, params: [0.2, 0.8]}, rear: {model: peak, params: [0.2, 0.8]}}}
+  peak025_mu03: {initial_speed_mps: 17.88, duration_s: 40.0, pedal: {apply_at_s: 1.0}, surfaces: {front: {model: peak, params: [0.25, 0.3]}, rear: {model: peak, params: [0.25, 0.3]}}}
+  peak010_mu01: {initial_speed_mps: 17.88, duration_s: 40.0, pedal: {apply_at_s: 1.0}, surfaces: {front: wet_drum, rear: wet_drum}}
   # mu jumps mid-stop
-  jump_dry_wet: {initial_speed_mps: 17.88, duration_s: 20.0, pedal: {apply_at_s: 1.0}, surfaces: {front: dry_drum, rear: dry_drum},
+  jump_dry_wet: {initial_speed_mps: 17.88, duration_s: 40.0, pedal: {apply_at_s: 1.0}, surfaces: {front: dry_drum, rear: dry_drum},
                  surface_changes: [{at_s: 1.8, front: wet_drum, rear: wet_drum}]}
-  jump_wet_dry: {initial_speed_mps: 17.88, pedal: {apply_at_s: 1.0}, surfaces: {front: wet_drum, rear: wet_drum},
+  jump_wet_dry: {initial_speed_mps: 17.88, duration_s: 40.0, pedal: {apply_at_s: 1.0}, surfaces: {front: wet_drum, rear: wet_drum},
                  surface_changes: [{at_s: 3.0, front: dry_drum, rear: dry_drum}]}
   # a long stop: low mu from high speed (about 35 s)
-  long_low_mu: {initial_speed_mps: 30.0, duration_s: 60.0, pedal: {apply_at_s: 1.0}, surfaces: {front: {model: peak, params: [0.1, 0.1]}, rear: {model: peak, params: [0.1, 0.1]}}}
+  long_low_mu: {initial_speed_mps: 30.0, duration_s: 80.0, pedal: {apply_at_s: 1.0}, surfaces: {front: {model: peak, params: [0.1, 0.1]}, rear: {model: peak, params: [0.1, 0.1]}}}
