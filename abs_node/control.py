@@ -56,6 +56,7 @@ class WheelControlState:
     lam_f: float = 0.0  # filtered slip (controller.slip_filter)
     omega_seen: float = -1.0  # last wheel-speed value received
     held: int = 0  # periods held since the last fresh slip sample
+    held_s: float = 0.0  # time since the last slip sample used, s (the samples' own dt summed)
 
 
 @dataclass(slots=True)
@@ -68,8 +69,9 @@ class LawInput:
     x2: float  # wheel angular speed, rad/s
     tb_max: float  # torque ceiling: what the pedal (or the pump) supplies, N m
     radius_m: float
-    dt: float  # control period, s
+    dt: float  # control period, s: the time the duty acts for
     new_edge: bool  # the wheel speed is a new reading (not a repeat of the last)
+    dt_sample: float = 0.0  # time since the previous sample (trigger frame), s; 0: dt
     pressure_bar: float = 0.0  # the wheel's brake pressure
     supply_bar: float = 0.0  # what the pedal (or the pump) supplies, bar
     brake_gain: float = 1.0  # the wheel's brake torque per bar, N m/bar
@@ -194,13 +196,16 @@ class SlipLaw:
         """A law step on a fresh slip sample; where the wheel speed repeats (no new tooth
         edge), hold the valves for up to MAX_HOLD periods and then step over the time
         since the last sample."""
+        since = st.held_s + (inp.dt_sample or inp.dt)
         if inp.new_edge or st.held >= MAX_HOLD:
             x = gain_x(st.mode, inp.x1, inp.x2, inp.lam)
             d = self.measurement_delay(inp.x2, inp.dt)
-            u = self.step(st, inp.lam, inp.target, x, inp.tb_max, inp.dt, d, (st.held + 1) * inp.dt)
+            u = self.step(st, inp.lam, inp.target, x, inp.tb_max, inp.dt, d, since)
             st.held = 0
+            st.held_s = 0.0
             return u
         st.held += 1
+        st.held_s = since
         return self.hold(st)
 
     def start(self, st: WheelControlState, mode: int, lam: float, x: float, tb_now: float) -> None:
@@ -214,6 +219,8 @@ class SlipLaw:
         st.w = -self.b3_hat * tb_now / max(x, 1e-3)
         st.v_prev = 0.0  # solenoid opening of the lag model (passive valves: apply side open)
         st.u = 0.0
+        st.held = 0
+        st.held_s = 0.0
 
     def measurement_delay(self, omega: float, dt: float) -> float:
         """Periods the slip measurement trails its sample: the configured base plus half
@@ -323,11 +330,14 @@ class RuleBasedAbs:
         st.w = omega  # rule-based: w holds the wheel speed two periods back
 
     def update(self, st: WheelControlState, inp: LawInput) -> float:
-        return self.step(st, inp.lam, inp.x2, inp.radius_m, inp.dt, abs(inp.target))
+        return self.step(st, inp.lam, inp.x2, inp.radius_m, inp.dt_sample or inp.dt, abs(inp.target))
 
     def step(self, st: WheelControlState, lam: float, omega: float, radius: float, dt: float, target: float = 0.15) -> float:
+        """One step on a new sample ``dt`` (s) after the previous one."""
         release = self.release_slip if self.release_slip is not None else target
-        acc = (omega - st.w) * radius / (2.0 * dt)
+        span = dt + (st.held_s or dt)  # the two sample intervals the difference covers
+        acc = (omega - st.w) * radius / span
+        st.held_s = dt
         st.w = st.omega_prev
         st.omega_prev = omega
         slip = -lam
@@ -422,7 +432,7 @@ class Excitation:
 
     def update(self, st: WheelControlState, inp: LawInput) -> float:
         t = st.w
-        st.w = t + inp.dt
+        st.w = t + (inp.dt_sample or inp.dt)
         since = t - st.lam
         p = inp.pressure_bar
         ph = st.phase

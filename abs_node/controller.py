@@ -78,7 +78,7 @@ class WheelController:
                 c.active = False
         if not c.active and not self.law.always_active:
             if m.pedal and v > act.min_speed_mps:
-                wheel_acc = (m.rim[i] - c.omega_prev * self.radius) / dt if c.omega_prev else 0.0
+                wheel_acc = (m.rim[i] - c.omega_prev * self.radius) / (m.dt or dt) if c.omega_prev else 0.0
                 if lam <= act.slip_fraction * wp.target_slip or wheel_acc < -act.wheel_decel_g * G:
                     self.law.enter(c, BRAKE, lam, x1, x2, wp.brake_gain_nm_per_bar * m.pressure_bar[i], x2)
             elif not m.pedal and act.antispin and self.supply_bar > 0 and v >= 0.0:
@@ -88,7 +88,7 @@ class WheelController:
         if c.active:
             braking = c.mode == BRAKE
             inp = self.inp  # one LawInput per wheel, filled each cycle
-            inp.lam, inp.x1, inp.x2, inp.new_edge = lam, x1, x2, new_edge
+            inp.lam, inp.x1, inp.x2, inp.new_edge, inp.dt_sample = lam, x1, x2, new_edge, m.dt
             inp.target = wp.target_slip if braking else wp.spin_target_slip
             inp.supply_bar = m.master_bar if braking else self.supply_bar
             inp.tb_max = wp.brake_gain_nm_per_bar * inp.supply_bar

@@ -1,10 +1,12 @@
 """The controller's inputs of one cycle as typed measurements, read from the parser.
 
 ``Inputs.read`` turns the last good values of the sensor messages into a
-``Measurements`` (speeds, acceleration, pressures, pedal) and says whether the trigger
-frame is new since the last cycle; ``Inputs.edges`` says which wheel's reading is a new
-one (a toothed-wheel sensor holds its value until the next edge, so a bit-identical
-reading where less than about 1.5 edges per period are expected is a repeat).
+``Measurements`` (speeds, acceleration, pressures, pedal), says whether the trigger frame
+is new since the last cycle and how long the sample covers (``dt``: the time between the
+trigger frames' arrivals, so a jittering bus or a lost frame is integrated over its real
+time); ``Inputs.edges`` says which wheel's reading is a new one (a toothed-wheel sensor
+holds its value until the next edge, so a bit-identical reading where less than about
+1.5 edges per period are expected is a repeat; a reading of 0, a wheel at rest, never is).
 """
 
 from __future__ import annotations
@@ -23,6 +25,7 @@ G = 9.80665
 class Measurements:
     fresh: bool  # a new trigger frame came since the last cycle
     complete: bool  # every sensor message has been received (the fields below are valid)
+    dt: float = 0.0  # s since the previous trigger frame (its arrival: receive time, simulation time, log time)
     omega: tuple[float, float] = (0.0, 0.0)  # wheel angular speeds, rad/s
     rim: tuple[float, float] = (0.0, 0.0)  # rim speeds omega * r, m/s
     accel_mps2: float = 0.0  # longitudinal acceleration, m/s^2 (braking negative)
@@ -41,6 +44,8 @@ class Inputs:
         self.edges_per_rev = c.wheel_edges_per_rev
         self.hold_stale = c.hold_stale
         self.dt = cfg.dt
+        self.dt_min, self.dt_max = 0.25 * cfg.dt, 4.0 * cfg.dt
+        self.last_trigger_ns: int | None = None
         self.last_updates = 0
         self.omega_seen = [-1.0, -1.0]  # last wheel-speed values taken
 
@@ -48,16 +53,25 @@ class Inputs:
         trig = parser.state(self.trigger)
         fresh = trig.updates != self.last_updates
         self.last_updates = trig.updates
+        dt = self.dt
+        if fresh:
+            t = trig.last_ok_ns
+            if self.last_trigger_ns is not None and t is not None and t > self.last_trigger_ns:
+                # the time the sample covers: from the previous trigger frame's arrival to this
+                # one's, within a quarter and four periods (a frame lost: two periods); frames
+                # with one timestamp (the start of a lock-step run, a coarse log) take the period
+                dt = min(max((t - self.last_trigger_ns) / 1e9, self.dt_min), self.dt_max)
+            self.last_trigger_ns = t
         ws, vm, bs = parser.values("WHEEL_SPEEDS"), parser.values("VEHICLE_MOTION"), parser.values("BRAKE_STATUS")
         if not bs:
-            return Measurements(fresh, False)
+            return Measurements(fresh, False, dt)
         pressure = (bs["CaliperPressure_F"], bs["CaliperPressure_R"]) if self.caliper else (bs["MasterCylPressure"],) * 2
         if not (ws and vm):
-            return Measurements(fresh, False, pressure_bar=pressure)
+            return Measurements(fresh, False, dt, pressure_bar=pressure)
         wf, wr = ws["WheelSpeed_F"], ws["WheelSpeed_R"]
         r = self.radii
         # (positional: the field order of Measurements; this runs every cycle)
-        return Measurements(fresh, True, (wf, wr), (wf * r[0], wr * r[1]), vm["AccelX"] * G, vm["DrumSpeed"],
+        return Measurements(fresh, True, dt, (wf, wr), (wf * r[0], wr * r[1]), vm["AccelX"] * G, vm["DrumSpeed"],
                             bool(bs["PedalSwitch"]), pressure, bs["MasterCylPressure"])
 
     def edges(self, m: Measurements) -> tuple[bool, bool]:
@@ -70,6 +84,7 @@ class Inputs:
             w = m.omega[i]
             out.append(
                 w != self.omega_seen[i]
+                or w == 0.0  # a wheel at rest (locked): its reading is news, never a held value
                 or self.edges_per_rev * w * self.dt > 1.5 * math.tau
                 or not self.hold_stale
             )

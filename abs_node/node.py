@@ -179,7 +179,7 @@ class AbsNode:
         released = (ctl[0].active and ctl[0].u < -0.5, ctl[1].active and ctl[1].u < -0.5)
         link = self.link
         link.bus_off, link.foreign_frames, link.tx_fail_streak = self.bus_state == BUS_OFF, self.foreign_frames, self.tx_fail_streak
-        self.supervisor.check(sup, self.parser, now_ns, m.fresh, view.v_est, braking, released, self.timing.last_late, self.cfg.dt, link)
+        self.supervisor.check(sup, self.parser, now_ns, m.fresh, view.v_est, braking, released, self.timing.last_late, m.dt or self.cfg.dt, link)
         if sup.state in ("INIT", "FAULT") or not m.complete:
             for w in self.wheels:
                 w.passive()
@@ -202,7 +202,7 @@ class AbsNode:
             self.est.confidence = 100.0
             return m.drum_mps
         active = (self.ctl[0].active, self.ctl[1].active)
-        return self.estimator.update(self.est, m.rim, m.accel_mps2, m.pressure_bar, active, m.pedal, self.cfg.dt)
+        return self.estimator.update(self.est, m.rim, m.accel_mps2, m.pressure_bar, active, m.pedal, m.dt)
 
     def _bus_error(self, msg: can.Message) -> None:
         """Track the CAN controller's state from error frames. Bus-off is a fault (the
