@@ -19,7 +19,7 @@ TX_CMD = "VALVE_CMD"
 TX_AUTH = "VALVE_CMD_AUTH"
 TX = (TX_STATUS, TX_DIAG, TX_TIMING, TX_CMD, TX_AUTH)
 SUFFIX = ("_F", "_R")  # front, rear: the DBC's per-wheel signal names
-STATES = ("INIT", "READY", "ACTIVE", "FAULT", "SHUTDOWN")
+STATES = ("INIT", "READY", "ACTIVE", "FAULT", "SHUTDOWN", "DEGRADED")
 # what the node reads from the DBC's messages and what it fills in (checked when a DBC loads)
 READS = {
     "WHEEL_SPEEDS": ("AliveCounter", "WheelSpeed_F", "WheelSpeed_R", "WheelQual_F", "WheelQual_R"),

@@ -71,10 +71,10 @@ class LawInput:
     radius_m: float
     dt: float  # control period, s: the time the duty acts for
     new_edge: bool  # the wheel speed is a new reading (not a repeat of the last)
-    dt_sample: float = 0.0  # time since the previous sample (trigger frame), s; 0: dt
     pressure_bar: float = 0.0  # the wheel's brake pressure
     supply_bar: float = 0.0  # what the pedal (or the pump) supplies, bar
     brake_gain: float = 1.0  # the wheel's brake torque per bar, N m/bar
+    dt_sample: float = 0.0  # time since the previous sample (trigger frame), s; 0: dt
 
 
 class Law(Protocol):
@@ -424,6 +424,8 @@ class Excitation:
     def enter(self, st: WheelControlState, mode: int, lam: float, x1: float, x2: float, tb_now: float, omega: float) -> None:
         st.active = True
         st.mode = mode
+        if st.w > 0.0:  # back after the inputs were missing for a moment (DEGRADED): go on
+            return
         st.phase = EX_RELEASE
         st.w = 0.0  # time in the run, s
         st.lam = 0.0  # time the phase began, s
@@ -432,7 +434,7 @@ class Excitation:
 
     def update(self, st: WheelControlState, inp: LawInput) -> float:
         t = st.w
-        st.w = t + (inp.dt_sample or inp.dt)
+        st.w = t + inp.dt  # (called every cycle: its clock is the cycle count)
         since = t - st.lam
         p = inp.pressure_bar
         ph = st.phase

@@ -47,7 +47,7 @@ class WheelController:
         self.supply_bar = cfg.controller.supply_bar
         self.radius = wheel.radius_m
         self.dt = cfg.dt
-        self.inp = LawInput(0.0, 0.0, 0.0, 0.0, 0.0, self.radius, cfg.dt, True, 0.0, 0.0, wheel.brake_gain_nm_per_bar)
+        self.inp = LawInput(0.0, 0.0, 0.0, 0.0, 0.0, self.radius, cfg.dt, True, brake_gain=wheel.brake_gain_nm_per_bar)
 
     @property
     def active(self) -> bool:

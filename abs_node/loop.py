@@ -148,5 +148,7 @@ class _Events:
             log.warning("CAN controller %s -> %s", BUS_STATES[b0], BUS_STATES[b1])
         if s1 == "FAULT" and (s0 != "FAULT" or f1 != f0):
             log.warning("FAULT %s: valves passive (base braking)", f1)
+        elif s1 == "DEGRADED" and s0 != "DEGRADED":
+            log.warning("DEGRADED %s: valves passive until the frames are back", f1)
         elif s0 != s1:
             (log.warning if s0 == "FAULT" else log.info)("state %s -> %s", s0, s1)

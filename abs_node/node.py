@@ -27,7 +27,7 @@ from .config import AbsConfig
 from .controller import WheelController, make_law
 from .estimator import EstimatorState, SpeedEstimator
 from .inputs import Inputs, Measurements
-from .supervisor import FAULT_CODES, Link, Supervisor, SupervisorState
+from .supervisor import FAULT_CODES, PASSIVE_STATES, Link, Supervisor, SupervisorState
 
 log = logging.getLogger(__name__)
 
@@ -179,8 +179,8 @@ class AbsNode:
         released = (ctl[0].active and ctl[0].u < -0.5, ctl[1].active and ctl[1].u < -0.5)
         link = self.link
         link.bus_off, link.foreign_frames, link.tx_fail_streak = self.bus_state == BUS_OFF, self.foreign_frames, self.tx_fail_streak
-        self.supervisor.check(sup, self.parser, now_ns, m.fresh, view.v_est, braking, released, self.timing.last_late, m.dt or self.cfg.dt, link)
-        if sup.state in ("INIT", "FAULT") or not m.complete:
+        self.supervisor.check(sup, self.parser, now_ns, m, view.v_est, braking, released, self.timing.last_late, link, self._bias())
+        if sup.state in PASSIVE_STATES or not m.complete:
             for w in self.wheels:
                 w.passive()
             view.active, view.u, view.passive = [False, False], [0.0, 0.0], True
@@ -192,9 +192,13 @@ class AbsNode:
             view.slip[i], view.u[i] = w.update(m, view.v_est, edges[i])
         view.active = [ctl[0].active, ctl[1].active]
         view.passive = not (view.active[0] or view.active[1])
-        if sup.state != "FAULT":
-            sup.state = "ACTIVE" if not view.passive else "READY"
+        sup.state = "ACTIVE" if not view.passive else "READY"
         return self._frames()
+
+    def _bias(self) -> float:
+        """The accelerometer bias the estimator has learned (m/s^2), for the stuck checks."""
+        e = self.est
+        return e.bias if e.corrected or e.free_s < 0.5 else e.bias_avg
 
     def _estimate(self, m: Measurements) -> float:
         if self.cfg.estimator.source == "drum":
@@ -258,7 +262,7 @@ class AbsNode:
                     law=cfg.controller.law,
                     targets=(self.wheels[0].target(), self.wheels[1].target()),
                     confidence=self.est.confidence,
-                    fault_wheel=sup.fault_wheel if sup.state == "FAULT" else 0,
+                    fault_wheel=sup.fault_wheel if sup.state in ("FAULT", "DEGRADED") else 0,
                     rejected=self.parser.rejected() + self.foreign_frames,
                 ))
                 tm = self.timing
@@ -273,14 +277,14 @@ class AbsNode:
     def _status(self, state: str) -> can.Message:
         v = self.view
         on = state != "SHUTDOWN"  # the goodbye: no wheel is controlled any more
-        fault = self.sup.fault if self.sup.state == "FAULT" else "NONE"
+        fault = self.sup.fault if self.sup.state in ("FAULT", "DEGRADED") else "NONE"
         return self.out.status(state, (v.active[0] and on, v.active[1] and on), fault, v.v_est, v.slip)
 
     def command(self, passive: bool = False) -> list[can.Message]:
         """VALVE_CMD (with its authenticator): the view's duties, or all passive; it names
         the trigger frame it answers (the last WHEEL_SPEEDS received)."""
         v = self.view
-        on = not passive and self.sup.state != "FAULT"
+        on = not passive and self.sup.state not in PASSIVE_STATES
         ws = self.parser.values("WHEEL_SPEEDS")
         trigger = int(ws.get("AliveCounter", 0)) if ws else 0
         return self.out.command(trigger, (v.active[0] and on, v.active[1] and on), v.u)

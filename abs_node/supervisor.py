@@ -2,28 +2,39 @@
 
 States (the DBC's ABS_STATUS.State): INIT until every needed input has been
 valid once; READY while inputs are valid and no wheel is controlled; ACTIVE
-while a wheel is under slip control; FAULT, latched, with a fault code: the
-valves are commanded PASSIVE (de-energised: plain base braking).
+while a wheel is under slip control; DEGRADED while a message is missing (its
+timeout code shown), for at most ``timeout_latch_ms``; FAULT, latched, with a
+fault code. In INIT, DEGRADED and FAULT the valves are commanded PASSIVE
+(de-energised: plain base braking).
 
 Checks, every control cycle:
 - per message (wire contract): timeout, CRC, alive counter, DLC. The code
   names the cause: the last rejection reason while a message is invalid
-  (E2E_CRC, E2E_COUNTER, WRONG_DLC), else the timeout code of the message;
+  (E2E_CRC, E2E_COUNTER, WRONG_DLC), else the timeout code of the message.
+  A timeout makes the valves passive at once, in state DEGRADED with its code
+  (a lossy bus loses three frames in a row now and then: the node takes up
+  control again when the frames are back); one that lasts ``timeout_latch_ms``
+  latches FAULT. CRC, counter and DLC errors latch at once;
 - sensor self-diagnosis bits (WheelQual, AccelQual);
 - plausibility: a wheel-speed step beyond physical acceleration; a wheel far
   from the other while neither is braked; a wheel that stays near zero while
-  the vehicle moves and its brake is released; a wheel reading repeated where
-  several tooth edges per period are expected while the vehicle decelerates
-  (stuck); the accelerometer out of range, or repeating its (noisy) reading
-  ``accel_stuck_cycles`` times (stuck);
+  the vehicle moves and its brake is released; the accelerometer out of range;
+- stuck sensors (``Frozen``): a reading repeated bit for bit while other
+  sources say it must have changed: for a wheel, the vehicle's speed (the
+  accelerometer) or that wheel's brake pressure; for the accelerometer, any
+  wheel's brake pressure. A toothed-wheel sensor holds its reading between
+  edges (``controller.hold_stale``), so a wheel's repeat counts only beyond
+  two edge intervals. At a steady speed nothing says a reading must change: a
+  run of repeats is stuck only where the sensor's own noise makes it
+  improbable (the repeat rate each sensor shows at steady speeds, learned as
+  the node runs); a noise-free sensor at a steady speed is healthy;
 - loop overrun: several consecutive late cycles (reported by the loop).
 
 Every check acts on the cycle it sees the problem in, and message timeouts
-trip after ``timeout_cycles`` cycle times, so each fault that makes an input
+act after ``timeout_cycles`` cycle times, so each fault that makes an input
 invalid or implausible reaches the passive command within three control
-periods. Stuck-at faults are the exception by nature: a frozen value looks
-like a steady one until it repeats more often than the sensor's noise allows
-(accelerometer: ``accel_stuck_cycles``) or contradicts the vehicle's motion.
+periods; a stuck sensor within the time its evidence takes (a few periods
+while the vehicle decelerates or the brakes move).
 
 Recovery: with ``recovery: latched`` (default) FAULT holds until the node is
 restarted, or until the vehicle is at standstill with the pedal released and
@@ -34,11 +45,13 @@ the pedal released for ``recovery_s``).
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 
 from abs_common.wire import Parser, Reject
 
 from .config import AbsConfig
+from .inputs import Measurements
 
 G = 9.80665
 
@@ -51,14 +64,46 @@ class SupervisorState:
     fault_time_ns: int | None = None
     good_since_ns: int | None = None
     late_streak: int = 0
-    accel_last: float | None = None
     wheel_last: list[float] = field(default_factory=lambda: [0.0, 0.0])
     wheel_seen: bool = False
     mismatch_cycles: int = 0
     low_wheel_s: list[float] = field(default_factory=lambda: [0.0, 0.0])
-    wheel_same: list[int] = field(default_factory=lambda: [0, 0])
-    accel_same: int = 0
+    wheel_frozen: list["Frozen"] = field(default_factory=lambda: [Frozen(), Frozen()])
+    accel_frozen: "Frozen" = field(default_factory=lambda: Frozen())
+    degraded_since_ns: int | None = None  # a message timeout made the valves passive (DEGRADED) at this time
     faults_seen: dict[str, int] = field(default_factory=dict)
+    degraded_seen: dict[str, int] = field(default_factory=dict)  # DEGRADED episodes per code
+
+
+@dataclass
+class Frozen:
+    """One sensor's reading repeated bit for bit: how often and how long, the evidence
+    gathered since it froze, and the sensor's repeat rate at steady speeds (learned)."""
+
+    last: float | None = None
+    n: int = 0  # repeats in a row (0: the last reading was new)
+    t_s: float = 0.0  # time the reading has been frozen
+    dv_mps: float = 0.0  # the vehicle's speed change since (accelerometer, bias removed)
+    p0: tuple[float, float] = (0.0, 0.0)  # the brake pressures as it froze
+    steady: bool = True  # every sample of the run was at a steady speed
+    step: float = 0.0  # the typical change between differing readings (running mean), in the reading's unit
+    pairs: float = 0.0  # steady-speed samples seen (forgetting), ...
+    repeats: float = 0.0  # ... of which were repeats
+
+    def limit(self, alpha: float, min_repeats: int) -> int | None:
+        """Repeats in a row the sensor's noise makes rarer than ``alpha`` per cycle; None
+        while too little is known or the sensor repeats often (noise-free, quantised)."""
+        if self.pairs < LEARN_SAMPLES:
+            return None
+        p = (self.repeats + 1.0) / (self.pairs + 2.0)
+        if p > MAX_REPEAT_RATE:
+            return None
+        return max(min_repeats, math.ceil(math.log(alpha) / math.log(p)))
+
+
+LEARN_SAMPLES = 100  # steady-speed samples before the repetition rule is armed (0.5 s at 5 ms)
+MAX_REPEAT_RATE = 0.2  # a sensor repeating more often than this is not noisy enough for the rule
+FORGET = 1.0 / 4000.0  # the repeat statistics' forgetting per sample (20 s at 5 ms)
 
 
 TIMEOUT_CODE = {
@@ -66,6 +111,8 @@ TIMEOUT_CODE = {
     "VEHICLE_MOTION": "MOTION_TIMEOUT",
     "BRAKE_STATUS": "BRAKE_STATUS_TIMEOUT",
 }
+TIMEOUT_CODES = frozenset(TIMEOUT_CODE.values())
+PASSIVE_STATES = ("INIT", "DEGRADED", "FAULT")  # the valves are not controlled
 REJECT_CODE = {Reject.CRC: "E2E_CRC", Reject.COUNTER: "E2E_COUNTER", Reject.DLC: "WRONG_DLC"}
 # every code this node can latch (the DBC's ABS_STATUS.FaultCode value table must hold them)
 FAULT_CODES = (
@@ -101,9 +148,13 @@ class Supervisor:
         self.required = required
         self.radii = (cfg.front.radius_m, cfg.rear.radius_m)
         self.edges_per_rev = cfg.controller.wheel_edges_per_rev
-        self.stuck_cycles = s.wheel_stuck_cycles
-        self.stuck_steady_cycles = s.wheel_stuck_steady_cycles
-        self.accel_stuck_cycles = s.accel_stuck_cycles
+        self.hold_stale = cfg.controller.hold_stale
+        self.min_repeats = s.stuck_min_repeats
+        self.stuck_dv = s.stuck_speed_change_mps
+        self.stuck_dp = s.stuck_pressure_change_bar
+        self.alpha = s.stuck_false_alarm
+        self.latch_ns = int(round(s.timeout_latch_ms * 1e6))
+        self.min_speed = cfg.activation.min_speed_mps
         self.foreign_sender = s.foreign_sender
         self.commissioning = cfg.controller.law == "commission"
         self.drum_source = cfg.estimator.source == "drum"
@@ -136,15 +187,17 @@ class Supervisor:
         st: SupervisorState,
         parser: Parser,
         now_ns: int,
-        fresh: bool,
+        m: Measurements,
         v_est: float,
         braking: tuple[bool, bool],
         released: tuple[bool, bool],
         late: bool,
-        dt: float,
         link: Link | None = None,
+        accel_bias_mps2: float = 0.0,
     ) -> None:
-        """Run the checks of one cycle; trips FAULT or recovers per the rules."""
+        """Run the checks of one cycle; trips FAULT, enters or leaves DEGRADED, or recovers
+        per the rules. ``m``: the cycle's measurements (its ``dt`` the time they cover);
+        ``accel_bias_mps2``: the estimator's learned accelerometer bias."""
         if link is None:
             pass
         elif link.bus_off:
@@ -165,17 +218,34 @@ class Supervisor:
             st.state = "READY"
         code = self.message_fault(parser, now_ns)
         if code is not None:
-            self.trip(st, code, now_ns, 3 if code.startswith("WHEEL") or code.startswith("E2E") else 0)
+            wheel = 3 if code.startswith("WHEEL") or code.startswith("E2E") else 0
+            if code in TIMEOUT_CODES and st.state != "FAULT" and self.latch_ns > 0:
+                self._degrade(st, code, now_ns, wheel)
+            else:
+                self.trip(st, code, now_ns, wheel)
+        elif st.state == "DEGRADED":  # the frames are back: control may resume
+            st.state, st.fault, st.fault_wheel, st.degraded_since_ns = "READY", "NONE", 0, None
         ws = parser.values("WHEEL_SPEEDS")
         vm = parser.values("VEHICLE_MOTION")
         # (a commissioning run lifts, stops and spins up the wheels on purpose: only the
         # wire and link checks apply there)
-        if code is None and ws and vm and not self.commissioning:
-            self._plausibility(st, ws, vm, now_ns, fresh, v_est, braking, released, dt)
+        if code is None and ws and vm and m.complete and not self.commissioning:
+            self._plausibility(st, ws, vm, now_ns, m, v_est, braking, released, accel_bias_mps2)
         if st.state == "FAULT":
             self._recover(st, parser, now_ns, v_est, code is None)
 
-    def _plausibility(self, st, ws, vm, now_ns, fresh, v_est, braking, released, dt) -> None:  # noqa: ANN001
+    def _degrade(self, st: SupervisorState, code: str, now_ns: int, wheel: int) -> None:
+        """A message timed out: valves passive now (DEGRADED); FAULT once it lasts."""
+        if st.degraded_since_ns is None:
+            st.degraded_since_ns = now_ns
+            st.degraded_seen[code] = st.degraded_seen.get(code, 0) + 1
+        if now_ns - st.degraded_since_ns >= self.latch_ns:
+            st.degraded_since_ns = None
+            self.trip(st, code, now_ns, wheel)
+        else:
+            st.state, st.fault, st.fault_wheel = "DEGRADED", code, wheel
+
+    def _plausibility(self, st, ws, vm, now_ns, m, v_est, braking, released, bias) -> None:  # noqa: ANN001
         if ws.get("WheelQual_F") or ws.get("WheelQual_R"):
             wheel = (1 if ws.get("WheelQual_F") else 0) | (2 if ws.get("WheelQual_R") else 0)
             self.trip(st, "WHEEL_SPEED_QUALITY", now_ns, wheel)
@@ -183,33 +253,31 @@ class Supervisor:
             self.trip(st, "ACCEL_QUALITY", now_ns)
         if self.drum_source and vm.get("DrumQual"):  # the speed reference itself says it is bad
             self.trip(st, "DRUM_QUALITY", now_ns)
-        omega = (ws["WheelSpeed_F"], ws["WheelSpeed_R"])
-        rim = (omega[0] * self.radii[0], omega[1] * self.radii[1])
-        if fresh:
-            a_g = vm["AccelX"]
+        omega = m.omega
+        rim = m.rim
+        dt = m.dt
+        a_g = vm["AccelX"]
+        if m.fresh:
             if st.wheel_seen:
                 for i in range(2):
-                    step = abs(rim[i] - st.wheel_last[i]) / dt
-                    if step > self.max_acc:
+                    if abs(rim[i] - st.wheel_last[i]) / dt > self.max_acc:
                         self.trip(st, "WHEEL_SPEED_IMPLAUSIBLE", now_ns, i + 1)
-                    # stuck: a repeated reading where several edges per period are expected:
-                    # soon while the vehicle is known to change speed (accelerometer), later
-                    # at a steady speed, where only the sensor's noise changes the reading
-                    # at low speed (under two edges per period) a reading normally holds until
-                    # the next edge: it takes proportionally more repeats (two edge intervals
-                    # per counted repeat), and a wheel at rest (reading 0) never counts
-                    edges = self.edges_per_rev * omega[i] * dt / 6.283185307179586
-                    if rim[i] == st.wheel_last[i] and edges >= 0.2:
-                        st.wheel_same[i] += 1
-                        limit = self.stuck_cycles if abs(a_g) > 0.1 else self.stuck_steady_cycles
-                        if edges < 2.0:
-                            limit = int(limit * 2.0 / edges) + 1
-                        if st.wheel_same[i] >= limit:
-                            self.trip(st, "WHEEL_SPEED_STUCK", now_ns, i + 1)
-                    else:
-                        st.wheel_same[i] = 0
             st.wheel_last = [rim[0], rim[1]]
             st.wheel_seen = True
+            moving = v_est > self.min_speed
+            steady = moving and not (braking[0] or braking[1]) and abs(a_g) < 0.1
+            a_true = m.accel_mps2 - bias
+            for i in range(2):
+                # a wheel at slip lam follows the vehicle's speed change times (1 + lam) = rim / v
+                follow = min(1.0, rim[i] / v_est) if v_est > 0.0 else 0.0
+                if self._frozen(st.wheel_frozen[i], omega[i], omega[i] > 0.0 and moving, steady, dt, a_true * follow,
+                                m.pressure_bar, (i,), self._hold_s(omega[i]), speed_scale=self.radii[i]):
+                    self.trip(st, "WHEEL_SPEED_STUCK", now_ns, i + 1)
+            # (the accelerometer's noise is the same braking or not: its repeat rule applies
+            # throughout; a wheel sensor's noise depends on the speed: its rule only at a steady one)
+            if self._frozen(st.accel_frozen, a_g, moving and max(omega) > 0.0, steady, dt, a_true,
+                            m.pressure_bar, (0, 1), 0.0, speed_scale=0.0, noise_always=True):
+                self.trip(st, "ACCEL_STUCK", now_ns)
         if not braking[0] and not braking[1]:
             hi = max(rim)
             if hi > 3.0 and (hi - min(rim)) > self.spread * hi:
@@ -225,18 +293,67 @@ class Supervisor:
                     self.trip(st, "WHEEL_SPEED_IMPLAUSIBLE", now_ns, i + 1)
             else:
                 st.low_wheel_s[i] = 0.0
-        a = vm["AccelX"]
-        if abs(a) > self.acc_range:
+        if abs(a_g) > self.acc_range:
             self.trip(st, "ACCEL_OUT_OF_RANGE", now_ns)
-        if fresh:
-            # stuck: a noisy sensor does not repeat its reading many times in a row
-            if st.accel_last is not None and a == st.accel_last:
-                st.accel_same += 1
-                if st.accel_same >= self.accel_stuck_cycles:
-                    self.trip(st, "ACCEL_STUCK", now_ns)
-            else:
-                st.accel_same = 0
-            st.accel_last = a
+
+    def _hold_s(self, omega: float) -> float:
+        """How long a toothed-wheel sensor may hold a reading of ``omega`` (rad/s): three edge
+        intervals (a reading needs an edge, and edges of a slowing wheel come later); 0 for a
+        sensor that does not hold its reading."""
+        if not self.hold_stale or self.edges_per_rev <= 0 or omega <= 0.0:
+            return 0.0
+        return 3.0 * math.tau / (self.edges_per_rev * omega)
+
+    def _frozen(
+        self,
+        f: Frozen,
+        value: float,
+        may_change: bool,
+        steady: bool,
+        dt: float,
+        a_true: float,
+        pressure: tuple[float, float],
+        wheels: tuple[int, ...],
+        hold_s: float,
+        *,
+        speed_scale: float,
+        noise_always: bool = False,
+    ) -> bool:
+        """One fresh reading of a sensor; True when its repeated reading is stuck.
+
+        ``may_change``: the reading is one that must follow the vehicle (a turning wheel of
+        a moving vehicle); ``wheels``: whose brake pressure must move the reading;
+        ``a_true``: the rate (m/s^2) at which the vehicle's motion must move it;
+        ``speed_scale``: m/s per unit of the reading (a wheel: its radius; 0: the vehicle's
+        speed change is no evidence, the accelerometer); ``noise_always``: the repetition
+        rule applies braking too (a sensor whose noise does not depend on the motion)."""
+        if f.last is not None and value == f.last:
+            if f.n == 0:
+                f.t_s, f.dv_mps, f.p0, f.steady = 0.0, 0.0, pressure, True
+            f.n += 1
+            f.t_s += dt
+            f.dv_mps += a_true * dt
+            f.steady = f.steady and steady
+            if f.n < self.min_repeats or f.t_s <= hold_s or not may_change:
+                return False
+            need = max(self.stuck_dv, 3.0 * f.step * speed_scale)  # well beyond the sensor's own step
+            if speed_scale > 0.0 and abs(f.dv_mps) > need and abs(f.dv_mps) > 0.05 * G * f.t_s:
+                return True  # the vehicle's speed changed: a wheel rolling with it must have
+            if any(abs(pressure[i] - f.p0[i]) > self.stuck_dp for i in wheels):
+                return True  # the brake torque changed: so must the wheel's speed, the deceleration
+            lim = f.limit(self.alpha, self.min_repeats) if (f.steady or noise_always) else None
+            return lim is not None and f.n >= lim
+        if f.last is not None and f.steady and steady:  # a run ended at a steady speed: learn from it
+            k = f.n + 1  # the samples of the run, each one against the one before it
+            keep = max(0.0, 1.0 - FORGET * k)
+            f.pairs = f.pairs * keep + k
+            f.repeats = f.repeats * keep + f.n
+        if f.last is not None:  # the sensor's typical step between differing readings
+            f.step += 0.05 * (min(abs(value - f.last), 10.0 * f.step + 1.0) - f.step)
+        f.n = 0
+        f.steady = True
+        f.last = value
+        return False
 
     def _recover(self, st: SupervisorState, parser: Parser, now_ns: int, v_est: float, inputs_ok: bool) -> None:
         bs = parser.values("BRAKE_STATUS")

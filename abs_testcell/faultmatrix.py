@@ -14,11 +14,10 @@ recorded log alone each cell gets:
 - the fault code, against the codes that name the fault;
 - whether every command in the log is within its DBC limits.
 
-A cell passes when the fault was detected within ``periods`` control periods (3; for
-the stuck-at faults, which show only by repeating a noisy reading: 6 for a frozen
-wheel sensor, 11 at a steady speed and for a frozen accelerometer), the
-valves went passive in the same time, the code names the fault, and no command left
-its limits. The process-level faults (controller killed and restarted, plant
+A cell passes when the fault was detected (FAULT, or DEGRADED for a timeout: the valves
+passive at once, FAULT after ``timeout_latch_ms``) within ``periods`` control periods (3;
+for the stuck-at faults, 10: 50 ms), the valves went passive in the same time, the code
+names the fault, and no command left its limits. The process-level faults (controller killed and restarted, plant
 restarted) need real processes: ``tests/test_fault_matrix.py`` runs them on a bus.
 """
 
@@ -63,14 +62,15 @@ LOW_SPEED = (
     " released-wheel check (0.3 s) or ended by the ABS exit at 2 m/s, after which the valves are passive"
 )
 
+STUCK_PERIODS = 10  # 50 ms: a stuck sensor shows once the physics (or, at a steady speed, its noise) says it must have changed
+
 FAULTS = (
     Fault("wheel speed dropout (front sensor sees no edges)", "wheel_dropout", {"wheel": "front"}, ("WHEEL_SPEED_IMPLAUSIBLE",),
           known_limits=(("near_end", LOW_SPEED),)),
-    Fault("wheel speed stuck (rear frozen)", "wheel_stuck", {"wheel": "rear"}, ("WHEEL_SPEED_STUCK",), 6, steady_periods=11,
-          known_limits=(("near_end", LOW_SPEED),)),
+    Fault("wheel speed stuck (rear frozen)", "wheel_stuck", {"wheel": "rear"}, ("WHEEL_SPEED_STUCK",), STUCK_PERIODS),
     Fault("wheel speed spike (+30 rad/s front)", "wheel_spike", {"wheel": "front", "value": 30.0}, ("WHEEL_SPEED_IMPLAUSIBLE",)),
     Fault("wheel sensor reports bad quality", "wheel_quality", {"wheel": "rear"}, ("WHEEL_SPEED_QUALITY",)),
-    Fault("accelerometer stuck", "accel_stuck", {}, ("ACCEL_STUCK",), 11),
+    Fault("accelerometer stuck", "accel_stuck", {}, ("ACCEL_STUCK",), STUCK_PERIODS),
     Fault("accelerometer bias jump (+3 g)", "accel_bias_jump", {"value": 3.0}, ("ACCEL_OUT_OF_RANGE",)),
     Fault("accelerometer reports bad quality", "accel_quality", {}, ("ACCEL_QUALITY",)),
     Fault("all sensor frames stopped", "frames_stopped", {"message": "sensors"}, ("WHEEL_SPEED_TIMEOUT", "MOTION_TIMEOUT", "BRAKE_STATUS_TIMEOUT")),
@@ -150,8 +150,9 @@ def run_cell(fault: Fault, phase: str, work: Path) -> Cell:
         allowed = fault.periods * PERIOD_S + 0.010
     else:
         st = data["ABS_STATUS"]
-        fault_state = contract.choices("ABS_STATUS", "State")["FAULT"]
-        idx = np.nonzero((st.get("State") == fault_state) & (st.t >= t - eps))[0]
+        states = contract.choices("ABS_STATUS", "State")
+        # detected: the first status in FAULT or in DEGRADED (a timeout: passive at once, latched later)
+        idx = np.nonzero(np.isin(st.get("State"), [states["FAULT"], states["DEGRADED"]]) & (st.t >= t - eps))[0]
         detect = float(st.t[idx[0]] - t) if len(idx) else None
         code = contract.choice_name("ABS_STATUS", "FaultCode", int(st.get("FaultCode")[idx[0]])) if len(idx) else "-"
         cmd = data["VALVE_CMD"]

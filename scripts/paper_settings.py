@@ -24,10 +24,8 @@ PAPER = {  # the paper's controller: Eq. 10b as written, no prefilter ramp, no d
                    "actuator": {"model": "integrator"}, "measurement_delay": 0.0, "slip_filter": 1.0,
                    "hold_stale": False, "wheel_edges_per_rev": 0},
     "estimator": {"source": "drum"},
-    # (a noise-free sensor repeats its readings: the stuck checks are off for this comparison)
-    "supervisor": {"wheel_stuck_cycles": 100000, "wheel_stuck_steady_cycles": 100000, "accel_stuck_cycles": 100000},
 }
-DESIGN = {"estimator": {"source": "drum"}, "supervisor": PAPER["supervisor"]}
+DESIGN = {"estimator": {"source": "drum"}}
 IDEAL = {"hydraulics": {"model": "rate", "apply_rate_nm_per_ms": 14.0, "release_rate_nm_per_ms": 14.0, "lag_ms": 0.0},
          "sensors": {"wheel_speed": {"model": "ideal"}, "accel": {"noise_g_rms": 0.0}, "pressure_noise_bar_rms": 0.0, "drum_noise_mps_rms": 0.0}}
 LADDER = [

@@ -4,8 +4,5 @@ initial_speed_mps: 17.88
 pedal: {apply_at_s: 1.5, ramp_s: 0.05}
 surfaces: {front: dry_drum, rear: dry_drum}
 controller:
-  # a 15 ms period averages more tooth edges: the readings are quieter and may repeat
-  # a few times; a stuck sensor takes more identical readings to tell (5 ms: 3)
-  supervisor: {wheel_stuck_cycles: 8}
   front: {target_slip: -0.100}
   rear: {target_slip: -0.100}

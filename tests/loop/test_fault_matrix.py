@@ -152,14 +152,18 @@ def test_plant_restarted_mid_stop(rig, contract):
     procs["plant"].send_signal(signal.SIGKILL)
     procs["plant"].wait(5)
     last_ws = max(m.timestamp for m in tap.frames if m.arbitration_id == ws_id)
-    f = tap.wait(lambda m: m.arbitration_id == st_id and _dec(contract, m)["State"] == "FAULT", 2, since=last_ws)
-    assert f is not None, "the controller did not fault when the plant stopped"
-    code = _dec(contract, f)["FaultCode"]
+    d = tap.wait(lambda m: m.arbitration_id == st_id and _dec(contract, m)["State"] in ("DEGRADED", "FAULT"), 2, since=last_ws)
+    assert d is not None, "the controller did not react when the plant stopped"
+    code = _dec(contract, d)["FaultCode"]
     # every input stopped at once: the first of their timeouts the controller sees names it
     assert str(code) in ("WHEEL_SPEED_TIMEOUT", "MOTION_TIMEOUT", "BRAKE_STATUS_TIMEOUT"), code
-    # the watchdog step runs on the period; 3 periods of timeout plus scheduling slack
-    assert f.timestamp - last_ws <= 3 * PERIOD + 0.010, f.timestamp - last_ws
-    t_fault = f.timestamp
+    # the watchdog step runs on the period; 3 periods of timeout plus scheduling slack: DEGRADED
+    # (valves passive), then FAULT once the timeout has lasted timeout_latch_ms (100 ms)
+    assert d.timestamp - last_ws <= 3 * PERIOD + 0.010, d.timestamp - last_ws
+    f = tap.wait(lambda m: m.arbitration_id == st_id and _dec(contract, m)["State"] == "FAULT", 2, since=d.timestamp)
+    assert f is not None, "the timeout did not latch FAULT"
+    assert f.timestamp - d.timestamp <= 0.100 + 2 * PERIOD + 0.010, f.timestamp - d.timestamp
+    t_fault = d.timestamp
     cmds = [m for m in tap.frames if m.arbitration_id == contract.message("VALVE_CMD").frame_id and m.timestamp > t_fault]
     assert cmds and all(m.data[1] & 0x30 == 0 for m in cmds), "commands after the fault must be passive"
     plant()  # a new plant: its counters start again; the latched FAULT holds during its stop

@@ -44,7 +44,7 @@ def reaction(data):
     idx = np.nonzero(passive & ~before)[0]
     assert len(idx), "never went passive"
     t_pass = cmd.t[idx[0]]
-    assert passive[idx[0]:].all(), "FAULT is latched: passive to the end"
+    assert passive[idx[0]:].all(), "passive to the end (FAULT is latched; a lasting timeout latches it)"
     st = data["ABS_STATUS"]
     k = np.searchsorted(st.t, t_pass)
     return t_pass - T_FAULT, int(st.get("State")[k]), int(st.get("FaultCode")[k])
@@ -55,8 +55,15 @@ def test_fault_reaches_passive_in_time(tmp_path, contract, fault):
     data = fault_run(tmp_path, fault.kind, fault.extra)
     latency, state, code = reaction(data)
     assert latency <= fault.periods * PERIOD + 1e-3, latency
-    assert contract.choice_name("ABS_STATUS", "State", state) == "FAULT"
+    name = contract.choice_name("ABS_STATUS", "State", state)
     assert contract.choice_name("ABS_STATUS", "FaultCode", code) in fault.codes
+    if fault.kind == "frames_stopped":  # a timeout: DEGRADED at once, FAULT once it lasts (timeout_latch_ms)
+        assert name == "DEGRADED"
+        st = data["ABS_STATUS"]
+        states = [contract.choice_name("ABS_STATUS", "State", int(x)) for x in st.get("State")[st.t >= T_FAULT + latency + 0.1 + 2 * PERIOD]]
+        assert states and set(states) - {"SHUTDOWN"} == {"FAULT"}, set(states)
+    else:
+        assert name == "FAULT"
     # no command ever outside its limits
     cmd = data["VALVE_CMD"]
     for sig in ("ApplyDuty_F", "ReleaseDuty_F", "ApplyDuty_R", "ReleaseDuty_R"):

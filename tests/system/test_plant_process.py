@@ -61,7 +61,7 @@ def test_plant_realtime_paces_at_5_ms_udp(tmp_path, udp_port):
     res, summary = run_plant(tmp_path, "udp_multicast", "239.74.163.2", udp_port, realtime=True, hold=1000)
     assert res["ws_period_ms"] == pytest.approx(5.0, rel=0.05)
     assert res["counts"]["SIM_TIME"] == 0  # never in real time
-    assert res["counts"]["WHEEL_SPEEDS"] == 200
+    assert res["counts"]["WHEEL_SPEEDS"] == 201  # cycles at 0, 5, ... 1000 ms: the last one (the final frames) as in lock-step
     commands = int(re.search(r"(\d+) commands", summary).group(1))
     assert commands >= 180  # the peer's answers were applied (a loaded machine may lose a few)
 

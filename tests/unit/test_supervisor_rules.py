@@ -6,6 +6,7 @@ import pytest
 
 from abs_common.wire import Encoder, Parser
 from abs_node.config import load_abs
+from abs_node.inputs import Inputs
 from abs_node.supervisor import FAULT_CODES, Link, Supervisor, SupervisorState
 
 P = 5_000_000  # ns, one period
@@ -21,21 +22,28 @@ class Rig:
         self.enc = Encoder(contract, SENSORS)
         self.sup = Supervisor(self.cfg, SENSORS)
         self.st = SupervisorState()
+        self.inputs = Inputs(self.cfg)
         self.k = 0
         self.omega = 50.0
 
-    def cycle(self, *, omega=None, accel=-0.3, pedal=1, skip=(), link=Link(), **flags):
+    def cycle(self, *, omega=None, accel=-0.3, pedal=1, pressure=None, noise=True, skip=(), link=Link(), **flags):
+        """One period. ``omega`` None: a healthy noisy reading about self.omega; ``noise``
+        False: ``accel`` exactly as given (a noise-free accelerometer)."""
         now = self.k * P
         w = self.omega + 0.01 * (self.k % 5) if omega is None else omega  # a healthy sensor's readings differ
+        p = 50.0 * pedal if pressure is None else pressure
+        a = accel + 0.0001 * (self.k % 7) if noise else accel
         frames = {
             "WHEEL_SPEEDS": {"WheelQual_F": flags.get("wq", 0), "WheelQual_R": 0, "WheelSpeed_F": w, "WheelSpeed_R": w},
-            "VEHICLE_MOTION": {"AccelQual": flags.get("aq", 0), "DrumQual": 0, "AccelX": accel + 0.0001 * (self.k % 7), "DrumSpeed": 15.0},
-            "BRAKE_STATUS": {"PedalSwitch": pedal, "MasterCylPressure": 50.0 * pedal, "CaliperPressure_F": 50.0 * pedal, "CaliperPressure_R": 50.0 * pedal},
+            "VEHICLE_MOTION": {"AccelQual": flags.get("aq", 0), "DrumQual": 0, "AccelX": a, "DrumSpeed": 15.0},
+            "BRAKE_STATUS": {"PedalSwitch": pedal, "MasterCylPressure": p, "CaliperPressure_F": p, "CaliperPressure_R": p},
         }
         for name, sig in frames.items():
             if name not in skip:
                 self.parser.feed(self.enc.encode(name, sig), now)
-        self.sup.check(self.st, self.parser, now, True, w * 0.3, (pedal > 0, pedal > 0), (False, False), False, 0.005, link)
+        m = self.inputs.read(self.parser)
+        braking = (p > 2.0, p > 2.0)
+        self.sup.check(self.st, self.parser, now, m, max(w, self.omega) * 0.3, braking, (False, False), False, link)
         self.k += 1
         return self.st
 
@@ -47,14 +55,39 @@ def test_init_until_every_input_was_seen_then_ready(contract):
 
 
 @pytest.mark.parametrize("missing,code", [("WHEEL_SPEEDS", "WHEEL_SPEED_TIMEOUT"), ("VEHICLE_MOTION", "MOTION_TIMEOUT"), ("BRAKE_STATUS", "BRAKE_STATUS_TIMEOUT")])
-def test_timeout_after_three_cycle_times(contract, missing, code):
+def test_timeout_after_three_cycle_times_degrades_then_latches(contract, missing, code):
     r = Rig(contract)
     for _ in range(5):
         r.cycle()
     for k in range(3):  # 15 ms without the message: still within 3 cycle times
         assert r.cycle(skip=(missing,)).state == "READY", k
+    st = r.cycle(skip=(missing,))  # the valves go passive now, the cause shown
+    assert (st.state, st.fault) == ("DEGRADED", code)
+    for _ in range(19):  # up to timeout_latch_ms (100 ms) of DEGRADED
+        assert r.cycle(skip=(missing,)).state == "DEGRADED"
     st = r.cycle(skip=(missing,))
     assert (st.state, st.fault) == ("FAULT", code)
+
+
+def test_a_short_gap_degrades_and_control_resumes(contract):
+    r = Rig(contract)
+    for _ in range(5):
+        r.cycle()
+    for _ in range(4):
+        r.cycle(skip=("WHEEL_SPEEDS",))
+    assert (r.st.state, r.st.fault) == ("DEGRADED", "WHEEL_SPEED_TIMEOUT")
+    states = [r.cycle().state for _ in range(3)]  # the frames are back (two in sequence to sync)
+    assert states[-1] == "READY" and r.st.fault == "NONE"
+    assert r.st.degraded_seen == {"WHEEL_SPEED_TIMEOUT": 1} and not r.st.faults_seen
+
+
+def test_timeout_latches_at_once_with_no_latch_time(contract):
+    r = Rig(contract, supervisor={"timeout_latch_ms": 0})
+    for _ in range(5):
+        r.cycle()
+    for _ in range(4):
+        st = r.cycle(skip=("BRAKE_STATUS",))
+    assert (st.state, st.fault) == ("FAULT", "BRAKE_STATUS_TIMEOUT")
 
 
 @pytest.mark.parametrize("link,code", [(Link(bus_off=True), "BUS_OFF"), (Link(foreign_frames=1), "FOREIGN_SENDER"), (Link(tx_fail_streak=3), "TX_FAILURE")])
@@ -86,12 +119,63 @@ def test_implausible_wheel_step(contract):
     assert (st.fault, st.fault_wheel) == ("WHEEL_SPEED_IMPLAUSIBLE", 1)
 
 
-def test_stuck_wheel_needs_five_repeats_while_decelerating(contract):
+def test_frozen_wheel_while_the_vehicle_decelerates_is_stuck_within_50_ms(contract):
     r = Rig(contract)
     for k in range(5):
-        r.cycle(omega=50.0 - 0.2 * k)
-    states = [r.cycle(omega=49.0).state for _ in range(6)]
-    assert states[:4] == ["READY"] * 4 and r.st.fault == "WHEEL_SPEED_STUCK"
+        r.cycle(omega=50.0 - 0.2 * k, accel=-0.3)
+    states = [r.cycle(omega=49.0, accel=-0.3).state for _ in range(10)]  # 10 periods: 50 ms
+    assert "FAULT" in states and r.st.fault == "WHEEL_SPEED_STUCK"
+    assert states.index("FAULT") <= 4  # 3 repeats, 0.03 m/s of speed change: 20-25 ms at 0.3 g
+
+
+def test_frozen_wheel_while_its_brake_pressure_rises_is_stuck(contract):
+    r = Rig(contract)
+    for _ in range(5):
+        r.cycle(omega=50.0, accel=0.0, noise=False, pedal=0)
+    states = [r.cycle(omega=50.0, accel=0.0, noise=False, pedal=1, pressure=2.0 * k).state for k in range(10)]
+    assert r.st.fault == "WHEEL_SPEED_STUCK" and states.index("FAULT") <= 4
+
+
+def test_noise_free_sensors_at_a_steady_speed_are_healthy(contract):
+    """A wheel sensor and an accelerometer without noise read the same at a steady speed:
+    no stuck fault however long (the issue's false WHEEL_SPEED_STUCK after 50 ms)."""
+    r = Rig(contract)
+    for _ in range(2000):  # 10 s
+        r.cycle(omega=50.0, accel=0.0, noise=False, pedal=0)
+    assert (r.st.state, r.st.faults_seen) == ("READY", {})
+
+
+def test_locked_wheel_reading_zero_is_no_stuck_sensor(contract):
+    r = Rig(contract)
+    for k in range(5):
+        r.cycle(omega=30.0 - 5.0 * k, accel=-0.8)
+    for _ in range(200):  # 1 s locked, the vehicle decelerating, the pressure held
+        r.cycle(omega=0.0, accel=-0.8)
+    assert "WHEEL_SPEED_STUCK" not in r.st.faults_seen
+
+
+def test_noisy_sensor_frozen_at_a_steady_speed_is_stuck_from_its_learned_noise(contract):
+    r = Rig(contract)
+    for _ in range(300):  # 1.5 s steady: a reading that never repeats
+        r.cycle(accel=0.0, pedal=0)
+    states = [r.cycle(omega=50.0, accel=0.0, pedal=0).state for _ in range(10)]
+    assert r.st.fault == "WHEEL_SPEED_STUCK" and states.index("FAULT") <= 9
+
+
+def test_accelerometer_frozen_while_the_brakes_apply_is_stuck(contract):
+    r = Rig(contract)
+    for _ in range(5):
+        r.cycle(accel=0.0, noise=False, pedal=0)
+    states = [r.cycle(accel=0.0, noise=False, pedal=1, pressure=3.0 * k).state for k in range(10)]
+    assert r.st.fault == "ACCEL_STUCK" and states.index("FAULT") <= 4
+
+
+def test_noisy_accelerometer_frozen_at_a_steady_speed_is_stuck(contract):
+    r = Rig(contract)
+    for _ in range(300):
+        r.cycle(accel=0.0, pedal=0)
+    states = [r.cycle(accel=0.0123, noise=False, pedal=0).state for _ in range(10)]
+    assert r.st.fault == "ACCEL_STUCK" and states.index("FAULT") <= 9
 
 
 def test_latched_fault_recovers_only_at_standstill_with_the_pedal_released(contract):
