@@ -75,8 +75,15 @@ class ActivationConfig:
 class EstimatorConfig:
     source: Literal["estimator", "drum"] = field("estimator", doc="vehicle speed from wheels + accelerometer, or the test cell's drum reference")
     accel_lag_ms: float = field(5.3, ge=0, le=100, doc="accelerometer first-order lag to compensate")
-    correction_gain: float = field(0.08, gt=0, le=1, doc="share of the wheel-speed error corrected per cycle while a wheel is free rolling")
-    bias_gain: float = field(0.32, ge=0, le=1, doc="bias correction per cycle, (m/s^2) per (m/s) of wheel-speed error, while free rolling")
+    wheel_noise_mps: float = field(0.03, gt=0, doc="standard error of a free-rolling wheel's rim speed as a measure of the vehicle's (the filter's R)")
+    accel_noise_mps2: float = field(0.003, ge=0, doc="white error of the acceleration the speed integrates, m/s^2 per root hertz (the filter's Q for v: sensor noise, lag)")
+    bias_drift_mps2: float = field(0.001, ge=0, doc="random walk of the accelerometer's bias, m/s^2 per root second (the filter's Q for b: temperature, pitch, grade)")
+    initial_bias_g: float = field(0.05, gt=0, doc="the bias's standard uncertainty at start, g")
+    probe: bool = field(True, doc="on long stops release the rear wheel for a moment when the speed's uncertainty needs a measurement")
+    probe_tolerance: float = field(0.02, gt=0, lt=1, doc="the speed error the estimate must stay within, as a share of the speed (probe_floor_mps at least); a probe comes at three quarters of it (2 sigma)")
+    probe_floor_mps: float = field(0.3, gt=0, doc="the least speed error that needs no probe, m/s")
+    probe_min_speed_mps: float = field(5.0, ge=0, doc="no probe below this speed (the stop is nearly over)")
+    probe_max_s: float = field(1.0, gt=0, doc="a probe ends after this long even if the wheel did not roll free")
     free_rolling_bar: float = field(2.0, ge=0, doc="a wheel with less brake pressure is judged free rolling")
     pressure_source: Literal["caliper", "master"] = field("caliper", doc="brake pressure per wheel from the caliper sensors, or the master cylinder's (cars without caliper sensors)")
 

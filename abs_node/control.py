@@ -57,6 +57,8 @@ class WheelControlState:
     omega_seen: float = -1.0  # last wheel-speed value received
     held: int = 0  # periods held since the last fresh slip sample
     held_s: float = 0.0  # time since the last slip sample used, s (the samples' own dt summed)
+    probing: bool = False  # released for the speed estimator's probe (or reapplying after it)
+    tb_before: float = 0.0  # the brake torque as the probe began, N m
 
 
 @dataclass(slots=True)

@@ -53,12 +53,21 @@ class WheelController:
     def active(self) -> bool:
         return self.st.active
 
-    def passive(self) -> None:
-        """INIT or FAULT: the valves are not controlled."""
-        self.st.active = False
+    @property
+    def probing(self) -> bool:
+        """Released for the speed estimator (a probe), or reapplying after it: not under
+        slip control this cycle."""
+        return self.st.active and self.st.probing
 
-    def update(self, m: Measurements, v: float, new_edge: bool) -> tuple[float, float]:
-        """(slip, signed valve duty) of this cycle at the estimated speed ``v`` (m/s)."""
+    def passive(self) -> None:
+        """INIT, DEGRADED or FAULT: the valves are not controlled."""
+        self.st.active = False
+        self.st.probing = False
+
+    def update(self, m: Measurements, v: float, new_edge: bool, probe: bool = False) -> tuple[float, float]:
+        """(slip, signed valve duty) of this cycle at the estimated speed ``v`` (m/s).
+        ``probe``: the speed estimator asks for this wheel released (it measures the vehicle's
+        speed rolling free); the law takes up again, bumpless, when the probe ends."""
         c, i, act, dt = self.st, self.i, self.act, self.dt
         x1 = v / self.radius
         x2 = m.omega[i]
@@ -85,6 +94,21 @@ class WheelController:
                 if lam >= act.slip_fraction * wp.spin_target_slip:
                     self.law.enter(c, SPIN, lam, x1, x2, 0.0, x2)
         u = 0.0
+        if c.active and c.mode == BRAKE and not self.law.always_active:
+            tb_now = wp.brake_gain_nm_per_bar * m.pressure_bar[i]
+            if probe:  # released for the speed estimator; the torque before it is kept
+                if not c.probing:
+                    c.probing, c.tb_before = True, tb_now
+                c.omega_prev = x2
+                return lam, -1.0
+            if c.probing:
+                # the probe is over: back to the torque before it at full apply (the law alone
+                # would take it up at its regulation rate), then the law takes up, bumpless
+                if tb_now < 0.9 * c.tb_before and lam > act.slip_fraction * wp.target_slip:
+                    c.omega_prev = x2
+                    return lam, 1.0
+                c.probing = False
+                self.law.enter(c, BRAKE, lam, x1, x2, tb_now, x2)
         if c.active:
             braking = c.mode == BRAKE
             inp = self.inp  # one LawInput per wheel, filled each cycle

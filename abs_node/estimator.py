@@ -1,16 +1,25 @@
 """Vehicle speed from the wheel speeds and the longitudinal accelerometer.
 
-A second-order observer: the estimate integrates the measured acceleration
-minus a learned bias; while a wheel is judged free rolling its rim speed
-corrects both the speed and the bias. During ABS control no wheel is free
-rolling and the estimate runs on the accelerometer alone, so the bias must
-have been learned before: it is learned whenever the wheels roll freely
-(before the stop). A wheel that turns faster than the estimate during braking
-(recovering) lifts the estimate. The accelerometer's known first-order lag is
-compensated (the integral of a lagged signal trails by tau times its value).
+A Kalman filter on two states, the speed v and the accelerometer's bias b: v
+integrates the measured acceleration minus b (the sensor's known first-order lag
+compensated: the integral of a lagged signal trails by tau times its value); a
+wheel judged free rolling measures v (its rim speed), which corrects both. The
+filter keeps their covariance, so the bias is learned as fast as the data allow
+(not a fixed gain's slow, noisy running mean) and the speed's uncertainty grows
+honestly with the time spent on the accelerometer alone.
 
-The confidence is 100 % while corrected and decays with the time spent on
-the accelerometer alone (time constant 10 s).
+During ABS control no wheel rolls free. On a long stop the uncertainty would grow
+past what the slip needs, so the estimator asks for a probe
+(``EstimatorState.probe``): the least-braked wheel, the rear, released until it
+rolls free, is a measurement again; the first one after a long integration also
+tells the bias (the drift over the time since the last). A probe is asked for only
+when the predicted error (2 sigma) reaches three quarters of the tolerance
+(``probe_tolerance`` of the speed, at least ``probe_floor_mps``) and the vehicle is fast enough for it to
+matter; on short stops there is none.
+
+A wheel that turns faster than the estimate during braking (recovering) lifts the
+estimate. The confidence (ABS_DIAG.EstConfidence) is 100 % at a speed uncertainty of
+0 and falls with it (50 % at 0.35 m/s).
 """
 
 from __future__ import annotations
@@ -26,16 +35,34 @@ G = 9.80665
 @dataclass
 class EstimatorState:
     v: float = 0.0  # estimated vehicle speed, m/s
-    bias: float = 0.0  # learned accelerometer bias, m/s^2
+    bias: float = 0.0  # estimated accelerometer bias, m/s^2
+    p_vv: float = 0.0  # covariance of (v, b): var v, m^2/s^2
+    p_vb: float = 0.0  # cov(v, b), m^2/s^3
+    p_bb: float = 0.0  # var b, m^2/s^4
     a_prev: float = 0.0  # last accelerometer reading, m/s^2
     initialized: bool = False
     uncorrected_s: float = 0.0
     free_s: float = 0.0  # time the wheels have rolled free (corrections made)
-    bias_avg: float = 0.0  # running mean of the learned bias, used while no wheel rolls free
     confidence: float = 0.0  # 0..100 %
     corrected: bool = False
+    probe: bool = False  # the estimator asks for a probe: release the rear wheel until it rolls free
+    probe_s: float = 0.0  # time into the probe
+    probes: int = 0  # probes asked for in this run
+    probe_free: int = 0  # consecutive samples the probed wheel has rolled free
+    probe_spun: bool = False  # the probed wheel has spun up since its release
+    r_learned: float = 0.0  # the free wheels' measurement noise seen in the innovations, m^2/s^2
     rim_prev: tuple[float, float] = (0.0, 0.0)
     rim_acc: tuple[float, float] = (0.0, 0.0)  # low-passed wheel rim accelerations, m/s^2
+
+    @property
+    def sigma_v(self) -> float:
+        """The speed's standard uncertainty, m/s."""
+        return math.sqrt(max(0.0, self.p_vv))
+
+
+PROBE_WHEEL = 1  # the rear: the least-braked wheel
+SETTLE_S = 0.25  # free rolling after a start before the wheels tell the bias
+PROBE_SAMPLES = 6  # free-rolling samples of the probed wheel that end a probe
 
 
 class SpeedEstimator:
@@ -43,12 +70,19 @@ class SpeedEstimator:
         e = cfg.estimator
         # the sensor's first-order lag, plus half a period: AccelX is the mean over the last period
         self.tau = e.accel_lag_ms / 1000.0 + 0.5 * cfg.dt
-        self.kc = e.correction_gain
-        self.kb = e.bias_gain
+        self.r = e.wheel_noise_mps**2
+        self.q_v = e.accel_noise_mps2**2  # white acceleration error, (m/s^2)^2 per hertz: speed variance per second
+        self.q_b = e.bias_drift_mps2**2  # per second (random-walk bias)
+        self.p_bb0 = (e.initial_bias_g * G) ** 2
         self.free_bar = e.free_rolling_bar
         self.spread = cfg.supervisor.max_wheel_spread
         self.acc_alpha = 0.2
         self.bias_limit = 0.2 * G  # a learned bias beyond 0.2 g is not a bias
+        self.probe_on = e.probe
+        self.probe_tol = e.probe_tolerance
+        self.probe_floor = e.probe_floor_mps
+        self.probe_min_speed = e.probe_min_speed_mps
+        self.probe_max_s = e.probe_max_s
 
     def update(
         self,
@@ -60,28 +94,38 @@ class SpeedEstimator:
         pedal: bool,
         dt: float,
     ) -> float:
-        """One cycle; ``rim`` are the wheels' rim speeds (omega * radius), m/s."""
+        """One cycle; ``rim`` are the wheels' rim speeds (omega * radius), m/s;
+        ``controlled``: the wheels under slip control (a probed wheel is not)."""
         if not st.initialized:
             st.v = max(rim) if max(rim) > 0 else 0.0
             st.a_prev = accel_mps2
             st.rim_prev = rim
+            st.p_vv, st.p_vb, st.p_bb = self.r, 0.0, self.p_bb0
             st.initialized = True
         ra = tuple(
             st.rim_acc[i] + self.acc_alpha * ((rim[i] - st.rim_prev[i]) / dt - st.rim_acc[i]) for i in range(2)
         )
         st.rim_acc = ra  # type: ignore[assignment]
         st.rim_prev = rim
-        bias = st.bias if st.corrected or st.free_s < 0.5 else st.bias_avg
-        a = accel_mps2 - bias
-        a_prev = st.a_prev - bias
-        # trapezoidal integral of the measured acceleration, plus tau times its change:
-        # the integral of a first-order-lagged signal trails the true one by tau * a
+        # ---- predict: trapezoidal integral of the measured acceleration minus the bias,
+        # plus tau times its change (the integral of a first-order-lagged signal trails by tau a)
+        a = accel_mps2 - st.bias
+        a_prev = st.a_prev - st.bias
         v_pred = st.v + 0.5 * (a + a_prev) * dt + self.tau * (accel_mps2 - st.a_prev)
         st.a_prev = accel_mps2
+        # P <- F P F' + Q with F = [[1, -dt], [0, 1]]
+        pvv = st.p_vv - 2.0 * dt * st.p_vb + dt * dt * st.p_bb + self.q_v * dt
+        pvb = st.p_vb - dt * st.p_bb
+        pbb = st.p_bb + self.q_b * dt
+        # ---- the reference: free-rolling wheels
+        if st.probe and ra[PROBE_WHEEL] - a > 0.3 * G:
+            st.probe_spun = True  # the released wheel spins up towards the vehicle's speed
         free = [
             not controlled[i]
             and pressure_bar[i] < self.free_bar
             and abs(ra[i] - a) < 0.3 * G
+            # a probed wheel has measured nothing before it has spun up (it still slips)
+            and (not st.probe or i != PROBE_WHEEL or st.probe_spun)
             for i in range(2)
         ]
         ref = None
@@ -95,29 +139,62 @@ class SpeedEstimator:
             ref = rim[0] if free[0] else rim[1]
         if ref is not None:
             err = ref - v_pred
-            if abs(err) > 0.5 + 0.05 * ref:  # far off (start-up, sensor recovered): snap to the wheels
+            r = max(self.r, st.r_learned)
+            s = pvv + r
+            if abs(err) > 0.5 + 0.05 * ref + 4.0 * math.sqrt(s):
+                # far off (start-up, a sensor back from a fault): snap to the wheels, keep the bias
                 st.v = ref
+                pvv, pvb = r, 0.0
             else:
-                st.v = v_pred + self.kc * err
-                st.bias = max(-self.bias_limit, min(self.bias_limit, st.bias - self.kb * err))
+                if st.free_s >= SETTLE_S:  # the wheels' own noise, from the innovations (forgetting over 2 s)
+                    st.r_learned += min(1.0, dt / 2.0) * (max(0.0, err * err - pvv) - st.r_learned)
+                k_v, k_b = pvv / s, pvb / s
+                if st.free_s < SETTLE_S:  # the wheels' rolling slip settles after a start: no bias yet
+                    k_b, pvb = 0.0, 0.0
+                st.v = v_pred + k_v * err
+                st.bias = max(-self.bias_limit, min(self.bias_limit, st.bias + k_b * err))
+                pvv, pvb, pbb = (1.0 - k_v) * pvv, (1.0 - k_v) * pvb, pbb - k_b * pvb
             st.free_s += dt
-            # the observer's bias follows the wheel-speed noise; its running mean (time constant
-            # 1 s, after it has converged) is what the accelerometer-only integration uses
-            if st.free_s > 0.5:
-                st.bias_avg += (st.bias - st.bias_avg) * min(1.0, dt / min(1.0, st.free_s - 0.5 + dt))
-            else:
-                st.bias_avg = st.bias
             st.uncorrected_s = 0.0
             st.corrected = True
         else:
             st.v = v_pred
             st.uncorrected_s += dt
             st.corrected = False
-            if pedal:  # a recovering wheel faster than the estimate lifts it
-                top = max(rim)
+            if pedal:  # a braked wheel faster than the estimate: the estimate is low, the wheel measures it
+                # (not the probed wheel: spinning up, it is below the vehicle until it is free)
+                top = rim[1 - PROBE_WHEEL] if st.probe else max(rim)
                 if top > st.v * 1.005:
-                    st.v = top / 1.005
+                    k_v, k_b = pvv / (pvv + self.r), pvb / (pvv + self.r)
+                    err = top / 1.005 - st.v
+                    st.v = top / 1.005  # (at least: the vehicle is not slower than a braked wheel)
+                    st.bias = max(-self.bias_limit, min(self.bias_limit, st.bias + k_b * err))
+                    pvv, pvb, pbb = (1.0 - k_v) * pvv, (1.0 - k_v) * pvb, pbb - k_b * pvb
+        st.p_vv, st.p_vb, st.p_bb = pvv, pvb, pbb
         if st.v < 0.0:
             st.v = 0.0
-        st.confidence = 100.0 * math.exp(-st.uncorrected_s / 10.0)
+        self._probe(st, controlled, dt, ref is not None and free[PROBE_WHEEL])
+        st.confidence = 100.0 * math.exp(-2.0 * st.sigma_v)
         return st.v
+
+    def _probe(self, st: EstimatorState, controlled: tuple[bool, bool], dt: float, probed_free: bool) -> None:
+        """Ask for a probe when the speed's uncertainty (2 sigma) passes three quarters of
+        the tolerance during ABS control; end it once the probed wheel has measured the
+        speed PROBE_SAMPLES times in a row (or after ``probe_max_s``)."""
+        if st.probe:
+            st.probe_s += dt
+            st.probe_free = st.probe_free + 1 if probed_free else 0
+            if st.probe_free >= PROBE_SAMPLES or st.probe_s >= self.probe_max_s:
+                st.probe = False
+            return
+        if (
+            self.probe_on
+            and controlled[PROBE_WHEEL]
+            and st.v > self.probe_min_speed
+            and 2.0 * st.sigma_v > 0.75 * self._tolerance(st.v)
+        ):
+            st.probe, st.probe_s, st.probe_free, st.probe_spun = True, 0.0, 0, False
+            st.probes += 1
+
+    def _tolerance(self, v: float) -> float:
+        return max(self.probe_tol * v, self.probe_floor)

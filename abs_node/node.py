@@ -25,7 +25,7 @@ from abs_common.wire import BAD_DLC, OK, RESYNC, Codec, Encoder, Parser
 from .abscan import READS, STATES, TX, TX_STATUS, WRITES, AbsFrames
 from .config import AbsConfig
 from .controller import WheelController, make_law
-from .estimator import EstimatorState, SpeedEstimator
+from .estimator import PROBE_WHEEL, EstimatorState, SpeedEstimator
 from .inputs import Inputs, Measurements
 from .supervisor import FAULT_CODES, PASSIVE_STATES, Link, Supervisor, SupervisorState
 
@@ -188,8 +188,9 @@ class AbsNode:
         if m.fresh:
             view.v_est = self._estimate(m)
         edges = self.inputs.edges(m)
+        probe = self.est.probe
         for i, w in enumerate(self.wheels):
-            view.slip[i], view.u[i] = w.update(m, view.v_est, edges[i])
+            view.slip[i], view.u[i] = w.update(m, view.v_est, edges[i], probe and i == PROBE_WHEEL)
         view.active = [ctl[0].active, ctl[1].active]
         view.passive = not (view.active[0] or view.active[1])
         sup.state = "ACTIVE" if not view.passive else "READY"
@@ -197,15 +198,15 @@ class AbsNode:
 
     def _bias(self) -> float:
         """The accelerometer bias the estimator has learned (m/s^2), for the stuck checks."""
-        e = self.est
-        return e.bias if e.corrected or e.free_s < 0.5 else e.bias_avg
+        return self.est.bias
 
     def _estimate(self, m: Measurements) -> float:
         if self.cfg.estimator.source == "drum":
             self.est.v = m.drum_mps
             self.est.confidence = 100.0
             return m.drum_mps
-        active = (self.ctl[0].active, self.ctl[1].active)
+        w = self.wheels
+        active = (w[0].active and not w[0].probing, w[1].active and not w[1].probing)
         return self.estimator.update(self.est, m.rim, m.accel_mps2, m.pressure_bar, active, m.pedal, m.dt)
 
     def _bus_error(self, msg: can.Message) -> None:

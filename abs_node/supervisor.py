@@ -103,6 +103,7 @@ class Frozen:
 
 LEARN_SAMPLES = 100  # steady-speed samples before the repetition rule is armed (0.5 s at 5 ms)
 MAX_REPEAT_RATE = 0.2  # a sensor repeating more often than this is not noisy enough for the rule
+STUCK_SLIP_BAND = 0.02  # a braked wheel's slip may drift this much while its reading holds
 FORGET = 1.0 / 4000.0  # the repeat statistics' forgetting per sample (20 s at 5 ms)
 
 
@@ -270,13 +271,17 @@ class Supervisor:
             for i in range(2):
                 # a wheel at slip lam follows the vehicle's speed change times (1 + lam) = rim / v
                 follow = min(1.0, rim[i] / v_est) if v_est > 0.0 else 0.0
+                # a braked wheel's slip varies: the speed change must pass STUCK_SLIP_BAND of the speed
+                band = STUCK_SLIP_BAND * v_est if braking[i] else 0.0
                 if self._frozen(st.wheel_frozen[i], omega[i], omega[i] > 0.0 and moving, steady, dt, a_true * follow,
-                                m.pressure_bar, (i,), self._hold_s(omega[i]), speed_scale=self.radii[i]):
+                                m.pressure_bar, (i,), self._hold_s(omega[i]), speed_scale=self.radii[i], speed_band=band):
                     self.trip(st, "WHEEL_SPEED_STUCK", now_ns, i + 1)
             # (the accelerometer's noise is the same braking or not: its repeat rule applies
             # throughout; a wheel sensor's noise depends on the speed: its rule only at a steady one)
+            # (the brake pressure is no evidence for the accelerometer: on the flat top of a
+            # tyre's curve a change of brake torque goes into the wheel, not the tyre force)
             if self._frozen(st.accel_frozen, a_g, moving and max(omega) > 0.0, steady, dt, a_true,
-                            m.pressure_bar, (0, 1), 0.0, speed_scale=0.0, noise_always=True):
+                            m.pressure_bar, (), 0.0, speed_scale=0.0, noise_always=True):
                 self.trip(st, "ACCEL_STUCK", now_ns)
         if not braking[0] and not braking[1]:
             hi = max(rim)
@@ -317,6 +322,7 @@ class Supervisor:
         hold_s: float,
         *,
         speed_scale: float,
+        speed_band: float = 0.0,
         noise_always: bool = False,
     ) -> bool:
         """One fresh reading of a sensor; True when its repeated reading is stuck.
@@ -326,7 +332,9 @@ class Supervisor:
         ``a_true``: the rate (m/s^2) at which the vehicle's motion must move it;
         ``speed_scale``: m/s per unit of the reading (a wheel: its radius; 0: the vehicle's
         speed change is no evidence, the accelerometer); ``noise_always``: the repetition
-        rule applies braking too (a sensor whose noise does not depend on the motion)."""
+        rule applies braking too (a sensor whose noise does not depend on the motion);
+        ``speed_band``: the least speed change (m/s) that is evidence (a braked wheel's slip
+        varies under control)."""
         if f.last is not None and value == f.last:
             if f.n == 0:
                 f.t_s, f.dv_mps, f.p0, f.steady = 0.0, 0.0, pressure, True
@@ -336,7 +344,7 @@ class Supervisor:
             f.steady = f.steady and steady
             if f.n < self.min_repeats or f.t_s <= hold_s or not may_change:
                 return False
-            need = max(self.stuck_dv, 3.0 * f.step * speed_scale)  # well beyond the sensor's own step
+            need = max(self.stuck_dv, 4.0 * f.step * speed_scale, speed_band)  # well beyond the sensor's own recent steps
             if speed_scale > 0.0 and abs(f.dv_mps) > need and abs(f.dv_mps) > 0.05 * G * f.t_s:
                 return True  # the vehicle's speed changed: a wheel rolling with it must have
             if any(abs(pressure[i] - f.p0[i]) > self.stuck_dp for i in wheels):
@@ -348,8 +356,9 @@ class Supervisor:
             keep = max(0.0, 1.0 - FORGET * k)
             f.pairs = f.pairs * keep + k
             f.repeats = f.repeats * keep + f.n
-        if f.last is not None:  # the sensor's typical step between differing readings
-            f.step += 0.05 * (min(abs(value - f.last), 10.0 * f.step + 1.0) - f.step)
+        if f.last is not None:  # the sensor's recent step between differing readings (a toothed
+            # sensor's resolution coarsens as the wheel slows: the mean follows within a few steps)
+            f.step += 0.2 * (min(abs(value - f.last), 10.0 * f.step + 1.0) - f.step)
         f.n = 0
         f.steady = True
         f.last = value

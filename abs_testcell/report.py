@@ -145,7 +145,9 @@ def compute(data: LogData, contract: Contract | None = None) -> dict[str, Any]:
         vt = np.interp(status.t, t, v)
         m = (status.t >= t_p) & (status.t <= t[k1]) & (vt >= EST_MIN_SPEED)
         # in FAULT the estimate steers nothing (valves passive): it is not scored there
-        in_fault = status.get("State") == contract.choices("ABS_STATUS", "State")["FAULT"]
+        states = contract.choices("ABS_STATUS", "State")
+        state = status.get("State")
+        in_fault = state == states["FAULT"]
         if np.any(m & ~in_fault):
             e = status.get("VehSpeedEst")[m & ~in_fault] - vt[m & ~in_fault]
             out["speed_estimate"] = {
@@ -154,13 +156,30 @@ def compute(data: LogData, contract: Contract | None = None) -> dict[str, Any]:
                 "max_relative_error": _num(np.max(np.abs(e) / vt[m & ~in_fault])),
                 "fault_samples_excluded": int(np.count_nonzero(m & in_fault)),
             }
-        codes = np.where(status.t <= t[-1], status.get("FaultCode"), 0)  # while the plant ran
-        nz = np.nonzero(codes > 0)[0]
+            # at the ABS exit: the last status of the stop with a wheel under control
+            act = ((status.get("Active_F") > 0.5) | (status.get("Active_R") > 0.5)) & (status.t >= t_p) & (status.t <= t[k1])
+            if np.any(act):
+                k = int(np.nonzero(act)[0][-1])
+                ee = float(status.get("VehSpeedEst")[k] - vt[k])
+                out["speed_estimate"].update(exit_speed_mps=_num(vt[k]), exit_error_mps=_num(ee),
+                                             exit_relative_error=_num(ee / vt[k]) if vt[k] > 0 else None)
+        ran = status.t <= t[-1]  # while the plant ran
+        codes = np.where(ran, status.get("FaultCode"), 0)
+        nz = np.nonzero((codes > 0) & (state == states["FAULT"]))[0]
         if len(nz):
             out["fault"] = {
                 "code": contract.choice_name("ABS_STATUS", "FaultCode", int(codes[nz[0]])),
                 "time_s": _num(status.t[nz[0]] - t[0]),
             }
+        if "DEGRADED" in states:
+            deg = ran & (state == states["DEGRADED"])
+            if np.any(deg):
+                starts = [r[0] for r in _runs(deg)]
+                out["degraded"] = {
+                    "episodes": len(starts),
+                    "cycles": int(np.count_nonzero(deg)),
+                    "codes": sorted({contract.choice_name("ABS_STATUS", "FaultCode", int(codes[k])) for k in starts}),
+                }
     # ---- latency and deadlines
     out["timing_stats"] = _latency(data, lockstep)
     out["run"]["lost_commands"] = int(tr.get("LostCommands")[-1])
@@ -187,6 +206,9 @@ def _wheel_metrics(data: LogData, t: np.ndarray, v: np.ndarray, k0: int, k1: int
         locked = (slip < -0.95) & (vv > LOCK_MIN_SPEED) & in_brake
         events = [r for r in _runs(locked) if tt[r[1] - 1] - tt[r[0]] >= 0.02]
         w["lock_events"] = len(events)
+        if status is not None and len(status):  # locks that began while ABS controlled this wheel
+            on = _hold(status.t, status.get("Active" + sfx), tt) > 0.5
+            w["lock_events_active"] = sum(1 for r in events if on[r[0]] or (r[0] > 0 and on[r[0] - 1]))
         first_lock = [r for r in _runs((slip < -0.95) & in_brake) if tt[r[1] - 1] - tt[r[0]] >= 0.02]
         w["time_to_first_lock_s"] = _num(tt[first_lock[0][0]] - t_p) if first_lock else None
         # control quality
@@ -322,10 +344,14 @@ def table(metrics: dict[str, Any]) -> str:
         lines.append(
             f"speed estimate      max error {se['max_relative_error'] * 100:.2f} % ({se['max_abs_error_mps']:.3f} m/s), rms {se['rms_error_mps']:.3f} m/s"
             + (" (outside FAULT)" if se.get("fault_samples_excluded") else "")
+            + (f"; at the ABS exit {se['exit_error_mps']:+.3f} m/s at {se['exit_speed_mps']:.2f} m/s" if se.get("exit_error_mps") is not None else "")
         )
     ts = metrics.get("timing_stats", {})
     if "latency_ms_p99" in ts:
         lines.append(f"latency sensor->cmd p50 {ts['latency_ms_p50']:.3f} ms  p99 {ts['latency_ms_p99']:.3f} ms  late cycles {ts.get('late_cycles', '-')}")
+    if "degraded" in metrics:
+        d = metrics["degraded"]
+        lines.append(f"degraded            {d['episodes']} episode(s), {d['cycles']} cycles passive ({', '.join(d['codes'])})")
     if "fault" in metrics:
         lines.append(f"fault               {metrics['fault']['code']} at {metrics['fault']['time_s']:.3f} s")
     return "\n".join(lines)

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+import math
+
 import pytest
 
 from abs_node.config import load_abs
@@ -26,7 +28,8 @@ def test_free_rolling_learns_the_bias_and_tracks_the_wheels():
     est, st = SpeedEstimator(load_abs()), EstimatorState()
     v = run(est, st, 600, 17.88, 0.0, 0.02 * G)  # 3 s rolling at a steady speed, 0.02 g bias
     assert st.v == pytest.approx(v, abs=0.02)
-    assert st.bias == pytest.approx(0.02 * G, rel=0.15) and st.corrected and st.confidence == 100.0
+    assert st.bias == pytest.approx(0.02 * G, rel=0.05) and st.corrected and st.confidence > 99.0
+    assert st.sigma_v < 0.01 and math.sqrt(st.p_bb) < 0.005  # the filter knows what it learned
 
 
 def test_braking_on_the_accelerometer_alone_keeps_the_learned_bias():
@@ -37,8 +40,9 @@ def test_braking_on_the_accelerometer_alone_keeps_the_learned_bias():
     # the wheels far below the vehicle (slipping) do not pull the estimate down
     v = run(est, st, 400, v0, -6.0, 0.02 * G, braked=(True, True), pedal=True, wheels=lambda k, v: (0.8 * v, 0.8 * v))
     assert not st.corrected
-    assert st.v == pytest.approx(v, abs=0.15)  # 12 m/s of speed lost, error from the bias's residue only
-    assert 80.0 < st.confidence < 100.0  # decays with the time on the accelerometer alone (10 s time constant)
+    assert st.v == pytest.approx(v, abs=0.05)  # 12 m/s of speed lost, error from the bias's residue only
+    assert 0.005 < st.sigma_v < 0.05 and st.confidence < 100.0  # the uncertainty grows on the accelerometer alone
+    assert not st.probe  # a short stop needs no probe
 
 
 def test_a_recovering_wheel_faster_than_the_estimate_lifts_it():
@@ -65,3 +69,27 @@ def test_never_negative():
     est, st = SpeedEstimator(load_abs()), EstimatorState()
     run(est, st, 400, 0.5, -9.0, 0.0, braked=(True, True), pedal=True, wheels=lambda k, v: (0.0, 0.0))
     assert st.v == 0.0
+
+
+def test_a_long_stop_asks_for_a_probe_and_the_free_rear_wheel_corrects_speed_and_bias():
+    """40 s on the accelerometer alone with a bias learned from 0.5 s of rolling: the
+    uncertainty passes the tolerance, the estimator asks for the rear wheel; released, it
+    spins up to the vehicle's speed, and its measurement takes out the drift and the bias."""
+    est, st = SpeedEstimator(load_abs()), EstimatorState()
+    bias = 0.02 * G
+    v = run(est, st, 100, 30.0, 0.0, bias)  # 0.5 s: a rough bias
+    k, probed_at = 0, None
+    while v > 6.0 and k < 10000:
+        k += 1
+        v = max(0.0, v - 0.8 * DT)
+        if st.probe and probed_at is None:
+            probed_at = v
+        released = st.probe and probed_at is not None
+        # the rear wheel: at slip 0.1 while controlled, spinning up to the speed over 40 ms once released
+        rear = v if released and (st.probe_s > 0.04) else (v * 0.9 + (0.1 * v * st.probe_s / 0.04 if released else 0.0))
+        est.update(st, (0.9 * v, rear), -0.8 + bias, (10.0, 0.0 if released else 10.0), (True, not released), True, DT)
+        if probed_at is not None and not st.probe:
+            break
+    assert probed_at is not None and st.probes == 1
+    assert st.v == pytest.approx(v, abs=0.05)  # drift taken out
+    assert st.bias == pytest.approx(bias, abs=0.005)  # and the bias, from the drift over the time since

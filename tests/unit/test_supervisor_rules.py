@@ -121,11 +121,23 @@ def test_implausible_wheel_step(contract):
 
 def test_frozen_wheel_while_the_vehicle_decelerates_is_stuck_within_50_ms(contract):
     r = Rig(contract)
-    for k in range(5):
-        r.cycle(omega=50.0 - 0.2 * k, accel=-0.3)
-    states = [r.cycle(omega=49.0, accel=-0.3).state for _ in range(10)]  # 10 periods: 50 ms
+    for k in range(20):  # rolling free (pedal up) while the vehicle decelerates at 0.3 g
+        r.cycle(omega=50.0 - 0.05 * k, accel=-0.3, pedal=0)
+    states = [r.cycle(omega=49.0, accel=-0.3, pedal=0).state for _ in range(10)]  # 10 periods: 50 ms
     assert "FAULT" in states and r.st.fault == "WHEEL_SPEED_STUCK"
-    assert states.index("FAULT") <= 4  # 3 repeats, 0.03 m/s of speed change: 20-25 ms at 0.3 g
+    # 3 repeats and 4 of the sensor's steps (0.06 m/s) of speed change: 25-30 ms at 0.3 g
+    assert states.index("FAULT") <= 6
+
+
+def test_braked_wheel_holding_its_speed_briefly_is_no_stuck_sensor(contract):
+    """Under ABS control a wheel may hold its speed for a moment while the vehicle slows
+    (its slip drifts): that takes a speed change beyond 2 % of the speed to be evidence."""
+    r = Rig(contract)
+    r.omega = 9.3
+    for k in range(20):
+        r.cycle(omega=9.3 - 0.01 * (k % 3), accel=-0.08)
+    states = [r.cycle(omega=9.3, accel=-0.08).state for _ in range(10)]  # 50 ms, 0.04 m/s at 2.8 m/s
+    assert "FAULT" not in states
 
 
 def test_frozen_wheel_while_its_brake_pressure_rises_is_stuck(contract):
@@ -162,12 +174,23 @@ def test_noisy_sensor_frozen_at_a_steady_speed_is_stuck_from_its_learned_noise(c
     assert r.st.fault == "WHEEL_SPEED_STUCK" and states.index("FAULT") <= 9
 
 
-def test_accelerometer_frozen_while_the_brakes_apply_is_stuck(contract):
+def test_noise_free_accelerometer_steady_while_the_brakes_apply_is_healthy(contract):
+    """On the flat top of a tyre's curve more brake torque goes into the wheel, not the
+    tyre force: a steady deceleration while the pressure rises is no stuck sensor."""
     r = Rig(contract)
     for _ in range(5):
-        r.cycle(accel=0.0, noise=False, pedal=0)
-    states = [r.cycle(accel=0.0, noise=False, pedal=1, pressure=3.0 * k).state for k in range(10)]
-    assert r.st.fault == "ACCEL_STUCK" and states.index("FAULT") <= 4
+        r.cycle(accel=-0.08, noise=False, pedal=0)
+    for k in range(40):
+        r.cycle(accel=-0.08, noise=False, pedal=1, pressure=3.0 * k)
+    assert "ACCEL_STUCK" not in r.st.faults_seen
+
+
+def test_noisy_accelerometer_frozen_while_braking_is_stuck(contract):
+    r = Rig(contract)
+    for _ in range(300):
+        r.cycle(accel=0.0, pedal=0)
+    states = [r.cycle(accel=-0.5, noise=False).state for _ in range(12)]
+    assert r.st.fault == "ACCEL_STUCK" and states.index("FAULT") <= 9
 
 
 def test_noisy_accelerometer_frozen_at_a_steady_speed_is_stuck(contract):
