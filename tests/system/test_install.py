@@ -66,7 +66,9 @@ def test_controller_commands_work_without_numba_and_matplotlib(base_venv, tmp_pa
     # replay, bit for bit, with its record; the test cell's report of it without plots
     p = _run([str(bin_ / "abs-node"), "replay", str(run.log_path), "--config", str(tmp_path / "run" / "abs_node.yaml"),
               "--bit-exact", "--out", str(tmp_path / "replay")], cwd=tmp_path)
-    assert p.returncode == 0 and "AGREE: 954 commands" in p.stdout and "bit-exact yes" in p.stdout, p.stdout + p.stderr
+    import can
+    n_trig = sum(1 for m in can.LogReader(str(run.log_path)) if m.arbitration_id == 0x100)  # WHEEL_SPEEDS
+    assert p.returncode == 0 and f"AGREE: {n_trig} commands" in p.stdout and "bit-exact yes" in p.stdout, p.stdout + p.stderr
     r = _run([str(bin_ / "abs-testcell"), "report", str(tmp_path / "replay" / "replay.log")], cwd=tmp_path)
     assert r.returncode == 0 and "efficiency 0.99" in r.stdout, r.stdout + r.stderr
     assert (tmp_path / "replay" / "report.json").exists()

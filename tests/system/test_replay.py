@@ -196,6 +196,7 @@ def drive_node(tmp_path, lockstep_run, busargs, monitor_args, node_args=()):
         _, node_err = node.communicate(timeout=30)
         mon.kill()
     res = json.loads(out.strip().splitlines()[-1])
+    res["n_trigger"] = sum(1 for m in can.LogReader(str(plant_only)) if m.arbitration_id == 0x100)
     res["diag"] = f"player: {p.stderr.strip()[-300:]} | node: {node_err.strip()[-600:]}"
     (tmp_path / "driven.json").write_text(json.dumps(res))  # kept with the test's files
     return res
@@ -205,12 +206,13 @@ def check_driven(res):
     why = res.pop("diag")
     m = re.search(r"(\d+) cycles on trigger frames", why)
     assert m, why
-    # one command per trigger frame played (954 WHEEL_SPEEDS), none lost on the way
-    assert int(m[1]) == 954, (res, why)
+    # one command per trigger frame played (WHEEL_SPEEDS), none lost on the way
+    n_trigger = res.pop("n_trigger")
+    assert int(m[1]) == n_trigger, (res, why)
     assert res["active_max"] == 1, (res, why)  # the played stop made the node control
     # no fault while the log played: the first is an input timeout once the frames end
     assert res["first_fault"] in ("WHEEL_SPEED_TIMEOUT", "MOTION_TIMEOUT", "BRAKE_STATUS_TIMEOUT"), (res, why)
-    assert res["status_before_fault"] > 954, (res, why)
+    assert res["status_before_fault"] > n_trigger, (res, why)
 
 
 def test_to_bus_drives_a_running_node_udp(tmp_path, lockstep_run, udp_port):
