@@ -36,6 +36,29 @@ class ActuatorModel:
 
 
 @dataclass(frozen=True)
+class PeakSeekConfig:
+    """The target slip found on the road: extremum seeking on the tyre's force (abs_node.peakseek)."""
+
+    enabled: bool = field(False, doc="move each wheel's braking target slip towards the tyre's force peak while the wheel is controlled (the paper's experiments hold a fixed target: off)")
+    dither: float = field(0.08, ge=0, le=0.5, doc="amplitude of the sine added to the target, as a share of the target (a tyre's curve scales with its peak slip), so the slope is always measurable")
+    dither_hz: float = field(5.0, gt=0, le=50, doc="the dither's frequency")
+    window_ms: float = field(100.0, gt=0, le=2000, doc="time constant of the averages the force/slip slope is estimated from")
+    rate_per_s: float = field(0.5, gt=0, le=10, doc="fastest change of the target slip, per second")
+    elasticity_deadband: float = field(0.06, ge=0, doc="the force's elasticity in the slip (d ln F / d ln slip) within which the target stays: a flat top, or the estimate's noise")
+    elasticity_full_rate: float = field(0.25, gt=0, doc="the elasticity beyond the deadband at which the target moves at full rate")
+    slip_range: tuple[float, float] = field((0.04, 0.35), gt=0, lt=1, doc="the target slip's magnitude stays in this range")
+    settle_ms: float = field(150.0, ge=0, doc="after control starts (or a probe, or a jump), the entry's transient passes this long before the slope is measured")
+    max_saturated: float = field(0.1, ge=0, le=1, doc="the target holds, and the dither stops, while more than this share of recent duties (saturation_window_ms) were full apply or full release: a valve too slow to follow")
+    saturation_window_ms: float = field(1000.0, gt=0, doc="time constant of that share")
+    jump_share: float = field(0.3, gt=0, doc="a road torque this share away from its running mean is a new surface, not the curve: the slope is measured afresh after settle_ms")
+
+    def __post_init__(self) -> None:
+        lo, hi = self.slip_range
+        if not lo < hi:
+            raise ValueError(f"slip_range: lower end {lo} not below upper end {hi}")
+
+
+@dataclass(frozen=True)
 class ControllerConfig:
     law: Literal[LAWS] = field("robust", doc="robust: the paper's Eq. 10; smc, smc_minor_loop, smc_boundary_layer: its steps towards it; rule_based: apply/hold/release phases; bang_bang: full apply or release by the sign of the slip error; commission: the excitation of a commissioning run (abs-node identify); none: base braking")
     b3_hat: float = field(1.4, gt=0, doc="estimate of b3 = 1/Jw, 1/(kg m^2)")
@@ -50,6 +73,7 @@ class ControllerConfig:
     hold_stale: bool = field(True, doc="hold the valves for a period whose wheel speed is a repeat (no new tooth edge), and step on the next fresh sample over the elapsed time")
     wheel_edges_per_rev: int = field(96, ge=0, le=4000, doc="edges per turn the speed sensors time (48 teeth, both flanks); adds half an edge interval to measurement_delay (0: do not)")
     supply_bar: float = field(0.0, ge=0, le=400, doc="pump pressure available to the inlet valves in antispin (0: none)")
+    peak_seeking: PeakSeekConfig = field(default_factory=PeakSeekConfig)
 
     @property
     def total_delay(self) -> float:

@@ -13,9 +13,21 @@ law (``control.Law``: the robust law, its sliding-mode steps, the rule-based bas
 from __future__ import annotations
 
 from .config import AbsConfig, WheelParams
-from .control import BRAKE, SPIN, BangBang, Excitation, Law, LawInput, RuleBasedAbs, SlipLaw, WheelControlState, slip_braking
+from .control import (
+    BRAKE,
+    SPIN,
+    BangBang,
+    Excitation,
+    Law,
+    LawInput,
+    RuleBasedAbs,
+    SlipLaw,
+    WheelControlState,
+    slip_braking,
+)
 from .design import resolve_kv_dt
 from .inputs import Measurements
+from .peakseek import PeakSeeker, SeekState
 
 G = 9.80665
 
@@ -48,6 +60,12 @@ class WheelController:
         self.radius = wheel.radius_m
         self.dt = cfg.dt
         self.inp = LawInput(0.0, 0.0, 0.0, 0.0, 0.0, self.radius, cfg.dt, True, brake_gain=wheel.brake_gain_nm_per_bar)
+        ps = cfg.controller.peak_seeking
+        c = cfg.controller
+        valve_rate = c.ga_hat_nm_per_ms * c.beta_range[0]  # the slowest torque rate the design holds for
+        self.seeker = PeakSeeker(ps, c.b3_hat, valve_rate) if ps.enabled and law is not None and not law.always_active else None
+        self.seek = SeekState()
+        self.braking_target = wheel.target_slip  # the seeker's, while it runs
 
     @property
     def active(self) -> bool:
@@ -71,7 +89,7 @@ class WheelController:
         c, i, act, dt = self.st, self.i, self.act, self.dt
         x1 = v / self.radius
         x2 = m.omega[i]
-        lam = slip_braking(x1, x2)
+        lam = lam_raw = slip_braking(x1, x2)
         if m.fresh and self.alpha < 1.0 and (self.law is None or self.law.filtered):
             lam = c.lam_f = c.lam_f + self.alpha * (lam - c.lam_f) if c.active else lam
         if self.law is None or not (m.fresh or self.law.always_active):  # no law, or no new sample: hold
@@ -81,15 +99,16 @@ class WheelController:
             if not c.active and m.pedal:
                 self.law.enter(c, BRAKE, lam, x1, x2, 0.0, x2)
         elif c.active:
-            if c.mode == BRAKE and (not m.pedal or v < act.min_speed_mps):
-                c.active = False
-            elif c.mode == SPIN and (m.pedal or lam < 0.2 * wp.spin_target_slip and c.tbc <= 0.0):
+            if c.mode == BRAKE and (not m.pedal or v < act.min_speed_mps) or c.mode == SPIN and (m.pedal or lam < 0.2 * wp.spin_target_slip and c.tbc <= 0.0):
                 c.active = False
         if not c.active and not self.law.always_active:
             if m.pedal and v > act.min_speed_mps:
                 wheel_acc = (m.rim[i] - c.omega_prev * self.radius) / (m.dt or dt) if c.omega_prev else 0.0
                 if lam <= act.slip_fraction * wp.target_slip or wheel_acc < -act.wheel_decel_g * G:
                     self.law.enter(c, BRAKE, lam, x1, x2, wp.brake_gain_nm_per_bar * m.pressure_bar[i], x2)
+                    self.braking_target = wp.target_slip
+                    if self.seeker is not None:
+                        self.seeker.start(self.seek, -wp.target_slip, x2)
             elif not m.pedal and act.antispin and self.supply_bar > 0 and v >= 0.0:
                 if lam >= act.slip_fraction * wp.spin_target_slip:
                     self.law.enter(c, SPIN, lam, x1, x2, 0.0, x2)
@@ -100,12 +119,16 @@ class WheelController:
                 if not c.probing:
                     c.probing, c.tb_before = True, tb_now
                 c.omega_prev = x2
+                if self.seeker is not None:  # the seeker's target stays; it measures again after the probe
+                    self.seeker.pause(self.seek, x2)
                 return lam, -1.0
             if c.probing:
                 # the probe is over: back to the torque before it at full apply (the law alone
                 # would take it up at its regulation rate), then the law takes up, bumpless
                 if tb_now < 0.9 * c.tb_before and lam > act.slip_fraction * wp.target_slip:
                     c.omega_prev = x2
+                    if self.seeker is not None:
+                        self.seeker.pause(self.seek, x2)
                     return lam, 1.0
                 c.probing = False
                 self.law.enter(c, BRAKE, lam, x1, x2, tb_now, x2)
@@ -113,7 +136,11 @@ class WheelController:
             braking = c.mode == BRAKE
             inp = self.inp  # one LawInput per wheel, filled each cycle
             inp.lam, inp.x1, inp.x2, inp.new_edge, inp.dt_sample = lam, x1, x2, new_edge, m.dt
-            inp.target = wp.target_slip if braking else wp.spin_target_slip
+            if braking and self.seeker is not None and m.fresh:
+                self.braking_target = -self.seeker.step(
+                    self.seek, -lam_raw, wp.brake_gain_nm_per_bar * m.pressure_bar[i], x2, m.dt or dt, abs(c.u) >= 0.999
+                )
+            inp.target = self.braking_target if braking else wp.spin_target_slip
             inp.supply_bar = m.master_bar if braking else self.supply_bar
             inp.tb_max = wp.brake_gain_nm_per_bar * inp.supply_bar
             inp.pressure_bar = m.pressure_bar[i]
@@ -124,4 +151,4 @@ class WheelController:
 
     def target(self) -> float:
         """The target slip of the wheel's mode (for ABS_DIAG)."""
-        return self.wheel.spin_target_slip if self.st.mode == SPIN else self.wheel.target_slip
+        return self.wheel.spin_target_slip if self.st.mode == SPIN else self.braking_target

@@ -24,7 +24,6 @@ import numpy as np
 from abs_common.errors import ConfigError
 
 from .config import AbsConfig
-
 from .control import SlipLaw, WheelControlState
 from .stability import check_kv_dt, eq13b_bound, eq15_kv_dt
 
@@ -32,14 +31,20 @@ N_STEPS = 160
 
 
 @lru_cache(maxsize=64)
-def error_sum(model: str, lag_ms: float, delay: float, beta: float, kv_dt: float, dt: float) -> float:
+def error_sum(model: str, lag_ms: float, delay: float, beta: float, kv_dt: float, dt: float, alpha: float = 1.0) -> float:
     """sum_k |lam(k) - lamT| after a unit step of D2 (times 1/dt), for the linear loop.
 
     ``model`` is the controller's actuator model; the plant always has the
     solenoid lag ``lag_ms`` (0: none) and a slip measurement ``delay`` periods
-    late. Returns inf if the response does not settle."""
+    late, low-passed by the controller's slip filter ``alpha`` (1: none) before the law
+    sees it; the law aligns its torque model with ``delay`` plus the filter's lag
+    (1 - alpha)/alpha periods, as it does on the rig. Returns inf if the response does
+    not settle."""
     if kv_dt >= eq13b_bound(min(max(beta, 0.01), 1.99)):
         return math.inf
+    law_delay = delay + (1.0 - alpha) / alpha
+    # the filter's pole and the law's integral action (about 1 - kv_dt per period) must settle too
+    n_steps = min(N_STEPS + int(10.0 * (1.0 - alpha) / alpha + 7.0 / kv_dt), 6000)
     b3_hat, ga_hat = 1.4, 20.0  # only the ratios matter: beta scales the true plant
     law = SlipLaw.from_params(
         law="robust",
@@ -51,7 +56,7 @@ def error_sum(model: str, lag_ms: float, delay: float, beta: float, kv_dt: float
         model=model,
         lag_ms=max(lag_ms, 0.1),
         dt=dt,
-        measurement_delay=delay if model != "integrator" else 0.0,
+        measurement_delay=law_delay if model != "integrator" else 0.0,
         edges_per_rev=0,
     )
     x1, b3, ga = 60.0, b3_hat, beta * ga_hat * 1000.0
@@ -64,14 +69,17 @@ def error_sum(model: str, lag_ms: float, delay: float, beta: float, kv_dt: float
     la = tau * (1 - le / dt) if tau > 0 else 0.0
     step = 1e-4  # small disturbance step, so nothing saturates
     d_eq = (b3 / x1) * tb0
-    lam, hist, tb, s = -0.1, [-0.1, -0.1, -0.1, -0.1], tb0, 0.0
+    n_hist = max(4, int(delay) + 3)
+    lam, hist, tb, s = -0.1, [-0.1] * n_hist, tb0, 0.0
+    lam_f = -0.1
     total = 0.0
     errs = []
     d_int = int(delay)
     f = delay - d_int
-    for k in range(N_STEPS):
+    for k in range(n_steps):
         meas = (1 - f) * hist[-1 - d_int] + f * hist[-2 - d_int] if delay > 0 else lam
-        u = law.step(st, meas, -0.1, x1, 1e9, dt, delay if model != "integrator" else 0.0)
+        lam_f += alpha * (meas - lam_f)
+        u = law.step(st, lam_f, -0.1, x1, 1e9, dt, law_delay if model != "integrator" else 0.0)
         if model == "integrator" and tau <= 0:
             tb_new = tb + ga * dt * u
             avg = tb_new
@@ -83,7 +91,7 @@ def error_sum(model: str, lag_ms: float, delay: float, beta: float, kv_dt: float
         lam = lam + dt * dist - dt * (b3 / x1) * avg
         tb = tb_new
         hist.append(lam)
-        del hist[:-4]
+        del hist[:-n_hist]
         e = abs(lam + 0.1)
         if not math.isfinite(e) or e > 1.0:
             return math.inf
@@ -95,17 +103,21 @@ def error_sum(model: str, lag_ms: float, delay: float, beta: float, kv_dt: float
 
 
 @lru_cache(maxsize=32)
-def optimal_kv_dt(model: str, lag_ms: float, delay: float, beta: float, dt: float) -> float:
+def optimal_kv_dt(model: str, lag_ms: float, delay: float, beta: float, dt: float, alpha: float = 1.0) -> float:
     """Eq. 15 for the paper's loop; else the minimiser of ``error_sum`` over kv*dt."""
     if model == "integrator":
         return eq15_kv_dt(beta)
-    grid = [0.02 * i for i in range(1, 76)]  # 0.02 .. 1.5
-    best = min(grid, key=lambda k: error_sum(model, lag_ms, delay, beta, k, dt))
-    lo, hi = max(0.005, best - 0.02), best + 0.02
+    grid = [0.002 * 1.1**i for i in range(70)]  # 0.002 .. 1.5, geometric: a heavy slip filter wants a small gain
+
+    def cost(k: float) -> float:
+        return error_sum(model, lag_ms, delay, beta, round(k, 6), dt, alpha)
+
+    i = min(range(len(grid)), key=lambda j: cost(grid[j]))
+    lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
     g = (math.sqrt(5) - 1) / 2
     for _ in range(20):
         a, b = hi - g * (hi - lo), lo + g * (hi - lo)
-        if error_sum(model, lag_ms, delay, beta, round(a, 6), dt) < error_sum(model, lag_ms, delay, beta, round(b, 6), dt):
+        if cost(a) < cost(b):
             hi = b
         else:
             lo = a
@@ -118,7 +130,7 @@ def resolve_kv_dt(cfg: AbsConfig) -> float:
     c = cfg.controller
     if c.kv_dt != "optimal":
         return float(c.kv_dt)
-    kv_dt = optimal_kv_dt(c.actuator.model, c.actuator.lag_ms, c.total_delay, c.beta_range[1], cfg.dt)
+    kv_dt = optimal_kv_dt(c.actuator.model, c.actuator.lag_ms, c.measurement_delay, c.beta_range[1], cfg.dt, c.slip_filter)
     try:
         check_kv_dt(kv_dt, c.beta_range[1], cfg.period_ms)
     except ValueError as exc:  # (the optimum lies inside the bound by construction)

@@ -14,7 +14,7 @@ friction peak. From its log this module estimates, per wheel:
 - the command-to-pressure delay: the dead time and the first-order lag that explain the
   ramp's rise from closed valves (command latency, solenoid);
 - the rolling radius: the speed reference over the wheel speed, rolling free on the
-  drum before the slow apply;
+  drum before the slow apply, and the speed reading's noise there;
 - the tyre's peak slip: where the wheel's tyre force, (dw/dt / b3 + kb p + c w) / r,
   is largest on the slow apply, the slip taken against the speed reference (the drum
   speed in the test cell); not given where the slip never ran on past a peak (a brake
@@ -22,8 +22,11 @@ friction peak. From its log this module estimates, per wheel:
 
 ``fragment`` turns the result into the controller's constants: ``b3_hat`` the wheels'
 mean b3, ``ga_hat`` such that the largest beta is the paper's 1.2 (so ``beta_range``
-spans the torque rates found, and the numbers of Eq. 13 hold), the target slip of each
-wheel its peak slip.
+spans the torque rates found, and the numbers of Eq. 13 hold), the solenoid lag and
+(as measurement delay) the dead time for the gain design, the slip filter that keeps
+the speed noise's share of the slowest valve's torque step small (``slip_filter``), the
+target slip of each wheel its peak slip. ``kv_dt: optimal`` then designs the gain for
+that identified loop (``abs_node.design``).
 """
 
 from __future__ import annotations
@@ -41,6 +44,10 @@ from .config import AbsConfig
 SUFFIX = ("_F", "_R")
 WHEELS = ("front", "rear")
 BETA_HI = 1.2  # the paper's upper beta, where the gain is designed
+MIN_LAG_MS = 0.5  # a lag found as 0 is the fit's floor, not a perfect valve
+MAX_DELAY = 2.0  # periods (controller.measurement_delay's upper bound)
+NOISE_SHARE = 0.35  # of the valve's torque step per period, for the speed noise's 1 sigma (campaign-tuned)
+MIN_FILTER = 0.01  # the slip filter's lowest factor (a time constant of 100 periods)
 
 
 class IdentifyError(ValueError):
@@ -57,6 +64,7 @@ class WheelFound:
     delay_ms: tuple[float, float] | None = None  # (dead time, first-order lag) from command to pressure
     peak_slip: float | None = None  # magnitude
     radius_m: float | None = None  # rolling radius: the speed reference over the wheel speed, rolling free
+    speed_noise_rad_s: float | None = None  # the speed reading's noise, rolling free: std of its first difference / sqrt(2)
     notes: list[str] = field(default_factory=list)
 
     def rates(self) -> tuple[float, float] | None:
@@ -88,7 +96,7 @@ def _segments(t: np.ndarray, u: np.ndarray) -> list[tuple[float, float, float]]:
     return out
 
 
-def _after(segs: list, start: float, pred) -> tuple[float, float, float] | None:  # noqa: ANN001
+def _after(segs: list, start: float, pred) -> tuple[float, float, float] | None:
     for s in segs:
         if s[1] >= start - 1e-9 and pred(s[0]):
             return s
@@ -165,6 +173,9 @@ def _wheel(data: LogData, cfg: AbsConfig, i: int) -> WheelFound:
         if np.count_nonzero(m) >= 10:
             found.radius_m = float(np.median(np.interp(tw[m] - 0.5 * dt, vm.t, vm.get("DrumSpeed")) / w[m]))
             r = found.radius_m
+            # white noise on each reading: its first difference has twice the variance (the
+            # drum's own deceleration is the difference's mean)
+            found.speed_noise_rad_s = float(np.std(np.diff(w[m])) / math.sqrt(2.0))
     # ---- the peak slip, on the slow apply with the wheel on the drum
     if slow and found.b3 and vm is not None and len(vm):
         m = (tw >= slow[1]) & (tw <= slow[2] + 0.05)
@@ -188,7 +199,7 @@ def _wheel(data: LogData, cfg: AbsConfig, i: int) -> WheelFound:
     return found
 
 
-def _rate(tp, p, seg, lo: float, hi: float, kb: float, rising: bool) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:  # noqa: ANN001
+def _rate(tp, p, seg, lo: float, hi: float, kb: float, rising: bool) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
     """(min, max) of kb |dp/dt| in N m/ms where lo <= p <= hi on a full-duty ramp, and
     (rising) the equivalent dead time in ms (latency and solenoid lag: the pressure's
     asymptote p0 + R (t - d)).
@@ -254,7 +265,7 @@ def _dead_time_and_lag(t: np.ndarray, q: np.ndarray, t_cmd: float, p0: float) ->
                 best = (err, d, tau)
     if best is None:
         return None
-    return round(best[1] * 1000.0, 2), round(best[2] * 1000.0, 2)
+    return round(float(best[1]) * 1000.0, 2), round(float(best[2]) * 1000.0, 2)
 
 
 def fragment(found: Identification, cfg: AbsConfig) -> dict[str, Any]:
@@ -271,6 +282,16 @@ def fragment(found: Identification, cfg: AbsConfig) -> dict[str, Any]:
         lo = ga[0] * min(b3s) / ((b3 or cfg.controller.b3_hat) * ga_hat)
         c["ga_hat_nm_per_ms"] = round(ga_hat, 4)
         c["beta_range"] = [round(max(lo, 0.001), 4), BETA_HI]
+    delays = [w.delay_ms for w in found.wheels if w.delay_ms]
+    if delays:
+        # the solenoid's lag for the design's plant and the lag model; the dead time (command
+        # latency) trails the loop like a late measurement, so it adds to measurement_delay
+        c["actuator"] = {"lag_ms": round(float(max(max(d[1] for d in delays), MIN_LAG_MS)), 2)}
+        dead = max(d[0] for d in delays)
+        c["measurement_delay"] = round(float(min(cfg.controller.measurement_delay + dead / cfg.period_ms, MAX_DELAY)), 3)
+    noise = [w.speed_noise_rad_s for w in found.wheels if w.speed_noise_rad_s]
+    if noise and ga and (b3 or cfg.controller.b3_hat):
+        c["slip_filter"] = round(slip_filter(max(noise), 0.5 * (ga[0] + ga[1]), b3 or cfg.controller.b3_hat, cfg.dt, cfg.controller.slip_filter), 4)
     for name, w in zip(WHEELS, found.wheels):
         wheel: dict[str, Any] = {}
         if w.radius_m:
@@ -282,19 +303,30 @@ def fragment(found: Identification, cfg: AbsConfig) -> dict[str, Any]:
     return out
 
 
+def slip_filter(noise_rad_s: float, ga_nm_per_ms: float, b3: float, dt: float, default: float) -> float:
+    """The slip filter's factor for a wheel-speed noise ``noise_rad_s`` (1 sigma): the law's
+    derivative term turns the filtered noise, about alpha sigma per period, into a torque
+    demand of alpha sigma / (b3 dt) per period; it may take NOISE_SHARE of what the valve
+    can do in a period (ga dt, ga the middle of the rates found), so the duty follows the
+    slip and not the sensor's noise. Never above the configured factor (the drum's 0.5),
+    never below MIN_FILTER."""
+    alpha = NOISE_SHARE * ga_nm_per_ms * 1000.0 * b3 * dt * dt / max(noise_rad_s, 1e-6)
+    return float(min(max(alpha, MIN_FILTER), default))
+
+
 def table(found: Identification) -> str:
-    def f(x, fmt="{:.3f}"):  # noqa: ANN001
+    def f(x, fmt="{:.3f}"):
         if x is None:
             return "-"
         if isinstance(x, tuple):
             return "-".join(fmt.format(v) for v in x)
         return fmt.format(x)
 
-    lines = [f"{'wheel':<7}{'b3 1/(kg m^2)':>14}{'viscous N m s':>14}{'apply N m/ms':>15}{'release N m/ms':>16}{'over bar':>13}{'delay+lag ms':>14}{'radius m':>10}{'peak slip':>10}"]
+    lines = [f"{'wheel':<7}{'b3 1/(kg m^2)':>14}{'viscous N m s':>14}{'apply N m/ms':>15}{'release N m/ms':>16}{'over bar':>13}{'delay+lag ms':>14}{'radius m':>10}{'noise rad/s':>12}{'peak slip':>10}"]
     for name, w in zip(WHEELS, found.wheels):
         lines.append(
             f"{name:<7}{f(w.b3):>14}{f(w.viscous_nms, '{:.3f}'):>14}{f(w.apply_nm_per_ms, '{:.2f}'):>15}{f(w.release_nm_per_ms, '{:.2f}'):>16}"
-            f"{f(w.pressure_range_bar, '{:.0f}'):>13}{f(w.delay_ms, '{:.1f}'):>14}{f(w.radius_m, '{:.4f}'):>10}{f(w.peak_slip):>10}"
+            f"{f(w.pressure_range_bar, '{:.0f}'):>13}{f(w.delay_ms, '{:.1f}'):>14}{f(w.radius_m, '{:.4f}'):>10}{f(w.speed_noise_rad_s, '{:.4f}'):>12}{f(w.peak_slip):>10}"
         )
         lines += [f"  {name}: {n}" for n in w.notes]
     return "\n".join(lines)

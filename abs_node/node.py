@@ -176,7 +176,11 @@ class AbsNode:
         m = self.inputs.read(self.parser)
         ctl, view, sup = self.ctl, self.view, self.sup
         braking = (ctl[0].active or m.pressure_bar[0] > 2.0, ctl[1].active or m.pressure_bar[1] > 2.0)
-        released = (ctl[0].active and ctl[0].u < -0.5, ctl[1].active and ctl[1].u < -0.5)
+        # released: the valves release and the pressure is down (a slow valve takes a while:
+        # until then a locked wheel is the brake's doing, not a broken sensor)
+        free = self.cfg.estimator.free_rolling_bar
+        released = (ctl[0].active and ctl[0].u < -0.5 and m.pressure_bar[0] <= free,
+                    ctl[1].active and ctl[1].u < -0.5 and m.pressure_bar[1] <= free)
         link = self.link
         link.bus_off, link.foreign_frames, link.tx_fail_streak = self.bus_state == BUS_OFF, self.foreign_frames, self.tx_fail_streak
         self.supervisor.check(sup, self.parser, now_ns, m, view.v_est, braking, released, self.timing.last_late, link, self._bias())

@@ -8,6 +8,8 @@ rate_axis: [rate_0p1, rate_0p3, rate_1, rate_3, rate_10, rate_25, drum, paper_id
 laws: [robust, bang_bang, rule_based, smc]
 seeds: [1, 2, 3]
 constants: identified
+# the target slip found on the road (abs_node.peakseek); every law with a target gets it
+controller: {controller: {peak_seeking: {enabled: true}}}
 scenarios:
   # straight stops from 40 mph on tyres whose peaks span slip 0.05-0.25 and mu 0.1-1.2
   peak005_mu12: {initial_speed_mps: 17.88, duration_s: 40.0, pedal: {apply_at_s: 1.0}, surfaces: {front: {model: peak, params: [0.05, 1.2]}, rear: {model: peak, params: [0.05, 1.2]}}}

@@ -5,6 +5,8 @@ members: [drum, quarter_car, wheel_light, wheel_heavy, rate_0p1, rate_0p3, rate_
 laws: [robust]
 seeds: [1]
 constants: identified
+# the target slip found on the road (abs_node.peakseek); every law with a target gets it
+controller: {controller: {peak_seeking: {enabled: true}}}
 scenarios:
   # mu 0.08 from 30 m/s: about 40 s of ABS control; the bias replaces the member's own
   low_mu_bias_p02: {initial_speed_mps: 30.0, duration_s: 90.0, pedal: {apply_at_s: 1.0}, plant: {sensors: {accel: {bias_g: 0.02}}},

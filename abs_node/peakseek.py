@@ -1,0 +1,145 @@
+"""The target slip found on the road: extremum seeking on the tyre's force.
+
+The paper regulates the slip to a given lambdaT. A tyre's force peak lies anywhere
+between slip 0.05 and 0.3 (dry asphalt near 0.1, snow and gravel far beyond), so a
+fixed target gives away up to a quarter of the deceleration. While a wheel is
+controlled, this seeker moves its target towards the peak:
+
+- the road's torque on the wheel is measured, not modelled: F r = Tb + Jw dw/dt, with Tb
+  the brake torque from the wheel's pressure (``brake_gain_nm_per_bar``), Jw = 1/b3_hat
+  and dw/dt the central difference around the sample (so the sample's own speed noise,
+  which is in its slip, is not in its torque);
+- a small sine (``dither``, a share of the target, at ``dither_hz``) on the target keeps the slip moving, so the
+  local slope of that torque over the slip is always measurable: the ratio of the
+  covariance of torque and slip to the slip's variance, both about their running means
+  (``window_ms``) so the stop's slow trend (the speed falling) drops out;
+- the slope as an elasticity, d ln F / d ln slip (scale-free: the same on ice and on dry
+  asphalt), moves the target at up to ``rate_per_s``, full rate at
+  ``elasticity_full_rate`` beyond a deadband: up the rising side of the curve, back down
+  beyond the peak, and not at all where the curve is flat (the peak's efficiency is
+  there anyway) or the estimate is noise; the entry's transient (``settle_ms``) and a
+  jump of the road's torque (``jump_share``: a new surface) are not measured, and the
+  target holds, without dither, while the valve is often at its limit (``max_saturated``
+  over ``saturation_window_ms``: a slow actuator's slip follows the valve, not the
+  dither, and a dither past the peak is a lock it cannot catch).
+
+A pure step function of explicit inputs and the step's dt, like the laws.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass
+
+from .config import PeakSeekConfig
+
+
+@dataclass
+class SeekState:
+    t: float = 0.0  # s since control started
+    lam_c: float = 0.1  # the target's centre, slip magnitude
+    omega_prev: float = 0.0
+    m_f: float = 0.0  # running mean of the road torque, N m
+    m_l: float = 0.0  # of the slip magnitude
+    c_fl: float = 0.0  # covariance of torque and slip
+    c_ll: float = 0.0  # variance of the slip
+    started: bool = False
+    n: float = 0.0  # s the averages have run
+    sat: float = 0.0  # running share of saturated duties
+    slow: bool = False  # the valve cannot swing the torque the dither needs
+    since: float = 0.0  # s since control started, a probe ended or the road's torque jumped
+    omega_pp: float = 0.0  # the wheel speed two samples back, rad/s
+    tb_prev: float = 0.0  # the last sample's brake torque, N m
+    tb_pp: float = 0.0  # the one before
+    lam_prev: float = 0.0  # and slip magnitude
+    dt_prev: float = 0.0  # and its dt (0: none yet)
+
+
+class PeakSeeker:
+    def __init__(self, cfg: PeakSeekConfig, b3_hat: float, valve_rate_nm_per_ms: float = math.inf) -> None:
+        """``valve_rate_nm_per_ms``: the slowest torque rate of the valves at full duty (the
+        identified ga_hat times the lower end of beta_range)."""
+        self.cfg = cfg
+        self.jw = 1.0 / b3_hat  # kg m^2
+        self.valve_rate = valve_rate_nm_per_ms * 1000.0  # N m/s
+        self.w_d = 2.0 * math.pi * cfg.dither_hz
+
+    def can_follow(self, st: SeekState, road_nm: float, x1: float) -> bool:
+        """Whether the valve can swing the torque the dither needs: the wheel's inertia moved
+        through the dither's slip, Jw x1 d w_d, and the tyre's force along the curve's rising
+        side (an elasticity of one half), d F / 2, at the dither's frequency w_d."""
+        amp = self.cfg.dither * (0.5 * road_nm + self.jw * x1 * st.lam_c * self.w_d)
+        return self.w_d * amp <= self.valve_rate
+
+    def start(self, st: SeekState, target_mag: float, omega: float) -> None:
+        """Control starts: the configured target is the first guess."""
+        lo, hi = self.cfg.slip_range
+        st.t, st.lam_c, st.omega_prev, st.started, st.dt_prev = 0.0, min(max(target_mag, lo), hi), omega, False, 0.0
+        st.tb_prev = st.tb_pp = st.sat = 0.0
+        st.slow = False
+        st.since = 0.0
+
+    def pause(self, st: SeekState, omega: float) -> None:
+        """A cycle out of slip control (a probe of the speed estimator): the target stays,
+        the averages start afresh once control resumes."""
+        st.omega_prev, st.started, st.since, st.dt_prev = omega, False, 0.0, 0.0
+
+    def target(self, st: SeekState) -> float:
+        """This step's target slip magnitude: the centre plus the dither."""
+        if st.slow or st.sat > self.cfg.max_saturated:  # the valve cannot follow: no dither either
+            return st.lam_c
+        return st.lam_c * (1.0 + self.cfg.dither * math.sin(2.0 * math.pi * self.cfg.dither_hz * st.t))
+
+    def step(self, st: SeekState, lam_mag: float, tb_nm: float, omega: float, dt: float, saturated: bool = False) -> float:
+        """A fresh sample: slip magnitude ``lam_mag``, brake torque ``tb_nm``, wheel speed
+        ``omega`` (rad/s), ``dt`` s since the last; ``saturated``: the last duty was full
+        apply or full release. Returns the next target's magnitude."""
+        c = self.cfg
+        a_sat = min(dt / (c.saturation_window_ms / 1000.0), 1.0) if dt > 0 else 0.0
+        st.sat += a_sat * ((1.0 if saturated else 0.0) - st.sat)
+        x1 = omega / max(1.0 - lam_mag, 0.05)
+        st.slow = not self.can_follow(st, st.m_f if st.started else tb_nm, x1)
+        # the road's torque one sample back, from the central difference around it: the
+        # speed noise of that sample is in its slip but not in the torque (a shared noise
+        # would correlate them, a slope that is not the tyre's)
+        # A toothed-wheel reading is its speed's mean over the period before it, so that
+        # difference is the deceleration half a period before the sample: the brake
+        # torque is taken there too (the mean of the sample's and the one before).
+        have = st.dt_prev > 0 and dt > 0
+        road = 0.5 * (st.tb_prev + st.tb_pp) + self.jw * (omega - st.omega_pp) / (dt + st.dt_prev) if have else 0.0
+        lam_then = st.lam_prev
+        st.omega_pp, st.omega_prev, st.tb_pp, st.tb_prev, st.lam_prev, st.dt_prev = st.omega_prev, omega, st.tb_prev, tb_nm, lam_mag, dt
+        st.t += dt
+        if not have:
+            return self.target(st)
+        lam_mag = lam_then
+        st.since += dt
+        if st.since < c.settle_ms / 1000.0:  # the entry's transient: not the tyre's curve
+            return self.target(st)
+        if not st.started:  # the first sample after it seeds the averages
+            st.m_f, st.m_l, st.started, st.n = road, lam_mag, True, 0.0
+            st.c_fl = st.c_ll = 0.0
+            return self.target(st)
+        if abs(road - st.m_f) > c.jump_share * st.m_f:
+            # the road's torque jumped (a new surface): not the slip's doing, so not the
+            # curve's slope; measure afresh once the law has settled on it
+            st.started, st.since = False, 0.0
+            return self.target(st)
+        window = c.window_ms / 1000.0
+        a = min(dt / window, 1.0)
+        st.m_f += a * (road - st.m_f)
+        st.m_l += a * (lam_mag - st.m_l)
+        df, dl = road - st.m_f, lam_mag - st.m_l
+        st.c_fl += a * (df * dl - st.c_fl)
+        st.c_ll += a * (dl * dl - st.c_ll)
+        st.n += dt
+        if st.n >= window and st.c_ll > (0.25 * c.dither * st.lam_c) ** 2 and st.m_f > 0 and st.m_l > 0:
+            e = (st.c_fl / st.c_ll) * st.m_l / st.m_f  # d ln F / d ln slip
+            excess = abs(e) - c.elasticity_deadband
+            # a valve at its limit does not follow the target: the slip's motion is then the
+            # valve's, not the dither's, and the slope not the tyre's
+            if excess > 0 and st.sat <= c.max_saturated and not st.slow:
+                move = math.copysign(min(excess / c.elasticity_full_rate, 1.0), e)
+                lo, hi = c.slip_range
+                st.lam_c = min(max(st.lam_c + c.rate_per_s * dt * move, lo), hi)
+        return self.target(st)

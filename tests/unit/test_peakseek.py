@@ -1,0 +1,87 @@
+"""The peak seeker on a wheel whose slip follows the target through a first-order loop,
+on the emulator's tyre curves: it climbs to the peak, stays on a peak it starts at,
+holds while the valve saturates and measures afresh after a jump of the road."""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+import pytest
+
+from abs_node.config import PeakSeekConfig
+from abs_node.peakseek import PeakSeeker, SeekState
+from plant_node.tyre import peak_surface
+
+DT = 0.005
+B3 = 1.4  # 1/(kg m^2)
+FZ_R = 3000.0 * 0.3  # wheel load times radius, N m
+
+
+def drive(surface, start: float, seconds: float, saturated: bool = False, noise: float = 0.0, jump_at: float | None = None,
+          after=None, seed: int = 1):
+    """Slip magnitude follows the seeker's target with a 15 ms lag; returns the target centres."""
+    rng = np.random.default_rng(seed)
+    cfg = PeakSeekConfig(enabled=True)
+    seeker, st = PeakSeeker(cfg, B3), SeekState()
+    x1, lam = 60.0, start
+    seeker.start(st, start, x1 * (1 - lam))
+    target = start
+    centres = []
+    omega_prev = x1 * (1 - lam)
+    for k in range(int(seconds / DT)):
+        t = k * DT
+        surf = after if (jump_at is not None and t >= jump_at) else surface
+        lam += (target - lam) * DT / 0.015
+        x1 -= 0.6 * 9.81 / 0.3 * DT  # the vehicle decelerates
+        omega = x1 * (1 - lam) + noise * rng.standard_normal()
+        road = FZ_R * float(surf.mu(lam))
+        tb = road - (1.0 / B3) * (omega - omega_prev) / DT  # the brake torque that makes this motion
+        omega_prev = omega
+        target = seeker.step(st, 1 - omega / x1, tb, omega, DT, saturated)
+        centres.append(st.lam_c)
+    return np.array(centres)
+
+
+@pytest.mark.parametrize("peak", [0.2, 0.25])
+def test_climbs_to_a_peak_beyond_the_start(peak):
+    surf = peak_surface(peak, 0.8)
+    c = drive(surf, 0.1, 2.0)
+    assert float(surf.mu(0.1)) < 0.9 * 0.8  # where it starts, a tenth of the force is lost
+    # within 0.6 s on the curve's flat top: 98 % of the peak's force (the top is flat; the
+    # seeker overshoots a little and stays where the slope is within its deadband)
+    assert all(float(surf.mu(x)) > 0.98 * 0.8 for x in c[int(0.6 / DT):])
+
+
+def test_stays_on_a_peak_it_starts_at():
+    c = drive(peak_surface(0.1, 0.6), 0.1, 3.0, noise=0.02)
+    assert np.all(np.abs(c - 0.1) < 0.025)
+
+
+def test_comes_down_from_beyond_the_peak():
+    c = drive(peak_surface(0.08, 0.6), 0.25, 3.0)
+    assert c[-1] < 0.14
+
+
+def test_holds_while_the_valve_saturates():
+    c = drive(peak_surface(0.25, 0.8), 0.1, 2.0, saturated=True)
+    assert np.all(c == pytest.approx(0.1))
+
+
+def test_a_jump_of_the_road_is_not_a_slope():
+    # dry to wet at 1 s: the force falls sixfold at the same slip; the target must not run off
+    c = drive(peak_surface(0.1, 0.6), 0.1, 2.0, jump_at=1.0, after=peak_surface(0.1, 0.1))
+    assert np.all(np.abs(c - 0.1) < 0.03)
+
+
+def test_config_rejects_an_empty_range():
+    with pytest.raises(ValueError, match="slip_range"):
+        PeakSeekConfig(slip_range=(0.3, 0.1))
+
+
+def test_dither_is_a_share_of_the_target():
+    seeker, st = PeakSeeker(PeakSeekConfig(enabled=True), B3), SeekState()
+    seeker.start(st, 0.2, 50.0)
+    st.t = 1.0 / (4 * seeker.cfg.dither_hz)  # the sine's crest
+    assert seeker.target(st) == pytest.approx(0.2 * (1 + seeker.cfg.dither))
+    assert math.isclose(st.lam_c, 0.2)
