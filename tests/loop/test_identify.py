@@ -73,6 +73,24 @@ def test_the_fragment_is_a_valid_controller_config(tmp_path):
     assert c["ga_hat_nm_per_ms"] == pytest.approx(3.0 / 1.2, rel=TOL)  # the largest rate at beta 1.2
     built = cfgmod.build(type(cfg), cfgmod.deep_merge(cfgmod.to_dict(cfg), frag), "fragment")
     assert built.front.target_slip == pytest.approx(-0.1, rel=TOL)
+    # the loop's delays for the gain design: the member's 4 ms solenoid, and at most a period
+    # of dead time (the pressure is sampled once a period)
+    assert c["actuator"]["lag_ms"] == pytest.approx(4.0, abs=1.5)
+    assert 0.5 <= c["measurement_delay"] <= 1.5
+    assert c["slip_filter"] == 0.5  # 3 N m/ms outruns the sensor's noise: no filter beyond the default
+
+
+def test_a_slow_valve_gets_a_slip_filter_and_a_gain_for_it(tmp_path):
+    from abs_node.design import resolve_kv_dt
+
+    res, plant, cfg, _ = commission("rate_0p3", tmp_path)
+    found = identify(read_log(res.log_path), cfg)
+    assert all(w.speed_noise_rad_s and 0.005 < w.speed_noise_rad_s < 0.1 for w in found.wheels), [w.speed_noise_rad_s for w in found.wheels]
+    frag = fragment(found, cfg)
+    a = frag["controller"]["slip_filter"]
+    assert 0.02 < a < 0.15  # 0.3 N m/ms: the noise's torque demand must stay within the valve's step
+    built = cfgmod.build(type(cfg), cfgmod.deep_merge(cfgmod.to_dict(cfg), frag), "fragment")
+    assert 0.002 < resolve_kv_dt(built) < 0.05  # the design's gain for that filtered loop
 
 
 def test_identify_command(tmp_path):

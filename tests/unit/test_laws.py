@@ -93,6 +93,28 @@ def test_optimal_kv_for_modelled_loops_is_stable_and_smaller():
         assert np.isfinite(error_sum(model, 4.0, 1.5, 1.2, k, DT))
 
 
+def test_a_heavier_slip_filter_gets_a_smaller_gain_that_still_settles():
+    """The design models the slip filter itself (not as a pure delay): the gain falls with
+    the filter factor and the loop settles, where a pure-delay model finds no stable gain."""
+    ks = [optimal_kv_dt("integrator_ramp", 4.0, 0.5, 1.2, DT, a) for a in (0.5, 0.2, 0.05, 0.02)]
+    assert ks == sorted(ks, reverse=True) and ks[-1] > 0.002
+    for a, k in zip((0.5, 0.2, 0.05, 0.02), ks):
+        assert np.isfinite(error_sum("integrator_ramp", 4.0, 0.5, 1.2, k, DT, a))
+    # a filter of 0.05 as 19 periods of delay: nothing on the grid settles
+    assert optimal_kv_dt("integrator_ramp", 4.0, 0.5 + 19.0, 1.2, DT) <= 0.0025
+
+
+def test_slip_filter_from_noise_and_valve_rate():
+    from abs_node.identify import NOISE_SHARE, slip_filter
+
+    # the drum's valve (about 12 N m/ms) and sensor (0.03 rad/s): no filter beyond the configured 0.5
+    assert slip_filter(0.03, 12.0, 1.4, DT, 0.5) == 0.5
+    # a valve of 1 N m/ms: the noise's torque demand alpha sigma / (b3 dt) is NOISE_SHARE of ga dt
+    a = slip_filter(0.03, 1.0, 1.4, DT, 0.5)
+    assert a * 0.03 / (1.4 * DT) == pytest.approx(NOISE_SHARE * 1000.0 * DT)
+    assert slip_filter(10.0, 0.1, 1.4, DT, 0.5) == 0.01  # the floor
+
+
 def test_sliding_mode_chatters_linear_law_does_not():
     """On the linear plant at equilibrium, sgn() makes the command switch every period."""
     e_r, st_r, _ = closed_loop(0.8, 0.5, n=200, e0=1e-3)
