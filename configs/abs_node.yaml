@@ -24,11 +24,18 @@ controller:
   actuator:
     model: integrator_ramp  # integrator (Eq. 10b as printed) | integrator_ramp | integrator_lag
     lag_ms: 4.0
-  measurement_delay: 0.5
+  measurement_delay: 0.5     # periods; commissioning adds the valves' dead time
+  slip_filter: 0.5          # low-pass factor per period; commissioning sets it from the sensor noise
   wheel_edges_per_rev: 96
   smc_gain: 25.0
   boundary_layer: 0.05
   supply_bar: 0.0           # pump pressure for antispin (0: antispin off)
+  peak_seeking:             # the target slip found on the road (README "The controller")
+    enabled: false          # the paper's experiments hold a fixed target; the campaigns turn it on
+    dither: 0.08            # share of the target, a sine at dither_hz
+    dither_hz: 5.0
+    rate_per_s: 0.5
+    slip_range: [0.04, 0.35]
 
 activation:
   slip_fraction: 0.5
