@@ -64,6 +64,7 @@ class WheelFound:
     delay_ms: tuple[float, float] | None = None  # (dead time, first-order lag) from command to pressure
     peak_slip: float | None = None  # magnitude
     radius_m: float | None = None  # rolling radius: the speed reference over the wheel speed, rolling free
+    speed_delay_periods: float | None = None  # the speed's central difference against the pressure reading
     speed_noise_rad_s: float | None = None  # the speed reading's noise, rolling free: std of its first difference / sqrt(2)
     notes: list[str] = field(default_factory=list)
 
@@ -157,6 +158,9 @@ def _wheel(data: LogData, cfg: AbsConfig, i: int) -> WheelFound:
                 found.viscous_nms = float(max(0.0, coef[1] / coef[0] * kb))
         if found.b3 is None:
             found.notes.append("b3: the free wheel's deceleration could not be fitted")
+        else:
+            t_end = rel2[2]  # the step, the hold and the release after it
+            found.speed_delay_periods = _speed_delay(tw, w, tp, p, step[1], t_end, found.b3 * kb, found.b3 * (found.viscous_nms or 0.0), dt)
     # ---- torque rates at full duty over the pressure range
     if ramp_up:
         top = float(np.max(p[(tp >= ramp_up[1]) & (tp <= ramp_up[2] + 0.02)]))
@@ -197,6 +201,27 @@ def _wheel(data: LogData, cfg: AbsConfig, i: int) -> WheelFound:
                 else:
                     found.notes.append(f"peak slip: not passed (the slip reached {-slip.min():.3f}; the brake could not lock the wheel?)")
     return found
+
+
+def _speed_delay(tw, w, tp, p, t0: float, t1: float, gain: float, visc: float, dt: float) -> float | None:  # noqa: ANN001
+    """How much older (in periods) the speed's central difference is than the pressure
+    reading of the same frame: the delay d that best explains the lifted wheel's
+    deceleration through the pressure step, dw/dt(t) = -gain p(t - d) - visc w (a toothed
+    sensor's reading, its speed's mean over the period before it: about 0.5; an
+    instantaneous one: about 0)."""
+    k = np.nonzero((tw >= t0) & (tw <= t1))[0]
+    k = k[(k > 0) & (k < len(w) - 1)]
+    k = k[w[k] > max(2.0, 0.15 * float(np.max(w[k])))] if len(k) else k  # turning: its speed tells its torque
+    if len(k) < 8:
+        return None
+    wdot = (w[k + 1] - w[k - 1]) / (tw[k + 1] - tw[k - 1])
+    best = None
+    for d in np.arange(0.0, 1.0001, 0.05):
+        r = wdot + gain * np.interp(tw[k] - d * dt, tp, p) + visc * w[k]
+        err = float(r @ r)
+        if best is None or err < best[0]:
+            best = (err, float(d))
+    return round(best[1], 2)
 
 
 def _rate(tp, p, seg, lo: float, hi: float, kb: float, rising: bool) -> tuple[tuple[float, float] | None, tuple[float, float] | None]:
@@ -289,6 +314,9 @@ def fragment(found: Identification, cfg: AbsConfig) -> dict[str, Any]:
         c["actuator"] = {"lag_ms": round(float(max(max(d[1] for d in delays), MIN_LAG_MS)), 2)}
         dead = max(d[0] for d in delays)
         c["measurement_delay"] = round(float(min(cfg.controller.measurement_delay + dead / cfg.period_ms, MAX_DELAY)), 3)
+    delays = [w.speed_delay_periods for w in found.wheels if w.speed_delay_periods is not None]
+    if delays:  # the peak seeker pairs the brake torque with the speed's difference at this offset
+        c["peak_seeking"] = {"torque_align": round(float(min(max(np.mean(delays), 0.0), 1.0)), 2)}
     noise = [w.speed_noise_rad_s for w in found.wheels if w.speed_noise_rad_s]
     if noise and ga and (b3 or cfg.controller.b3_hat):
         c["slip_filter"] = round(slip_filter(max(noise), 0.5 * (ga[0] + ga[1]), b3 or cfg.controller.b3_hat, cfg.dt, cfg.controller.slip_filter), 4)

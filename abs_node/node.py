@@ -283,7 +283,9 @@ class AbsNode:
         v = self.view
         on = state != "SHUTDOWN"  # the goodbye: no wheel is controlled any more
         fault = self.sup.fault if self.sup.state in ("FAULT", "DEGRADED") else "NONE"
-        return self.out.status(state, (v.active[0] and on, v.active[1] and on), fault, v.v_est, v.slip)
+        w = self.wheels  # a wheel released for the estimator's probe is not under slip control
+        return self.out.status(state, (v.active[0] and on and not w[0].probing, v.active[1] and on and not w[1].probing),
+                               fault, v.v_est, v.slip)
 
     def command(self, passive: bool = False) -> list[can.Message]:
         """VALVE_CMD (with its authenticator): the view's duties, or all passive; it names

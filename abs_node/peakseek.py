@@ -19,7 +19,7 @@ controlled, this seeker moves its target towards the peak:
   beyond the peak, and not at all where the curve is flat (the peak's efficiency is
   there anyway) or the estimate is noise; the entry's transient (``settle_ms``) and a
   jump of the road's torque (``jump_share``: a new surface) are not measured, and the
-  target holds, without dither, while the valve is often at its limit (``max_saturated``
+  target stops, without dither, while the valve is often at its limit (``max_saturated``
   over ``saturation_window_ms``: a slow actuator's slip follows the valve, not the
   dither, and a dither past the peak is a lock it cannot catch).
 
@@ -38,6 +38,7 @@ from .config import PeakSeekConfig
 class SeekState:
     t: float = 0.0  # s since control started
     lam_c: float = 0.1  # the target's centre, slip magnitude
+    lam_0: float = 0.1  # the configured target it started from
     omega_prev: float = 0.0
     m_f: float = 0.0  # running mean of the road torque, N m
     m_l: float = 0.0  # of the slip magnitude
@@ -75,6 +76,7 @@ class PeakSeeker:
         """Control starts: the configured target is the first guess."""
         lo, hi = self.cfg.slip_range
         st.t, st.lam_c, st.omega_prev, st.started, st.dt_prev = 0.0, min(max(target_mag, lo), hi), omega, False, 0.0
+        st.lam_0 = st.lam_c
         st.tb_prev = st.tb_pp = st.sat = 0.0
         st.slow = False
         st.since = 0.0
@@ -99,6 +101,10 @@ class PeakSeeker:
         st.sat += a_sat * ((1.0 if saturated else 0.0) - st.sat)
         x1 = omega / max(1.0 - lam_mag, 0.05)
         st.slow = not self.can_follow(st, st.m_f if st.started else tb_nm, x1)
+        if st.slow or st.sat > c.max_saturated:
+            # no slope to trust: back towards the configured target, which needs none
+            step = c.rate_per_s * dt
+            st.lam_c += max(-step, min(step, st.lam_0 - st.lam_c))
         # the road's torque one sample back, from the central difference around it: the
         # speed noise of that sample is in its slip but not in the torque (a shared noise
         # would correlate them, a slope that is not the tyre's)
@@ -106,7 +112,7 @@ class PeakSeeker:
         # difference is the deceleration half a period before the sample: the brake
         # torque is taken there too (the mean of the sample's and the one before).
         have = st.dt_prev > 0 and dt > 0
-        road = 0.5 * (st.tb_prev + st.tb_pp) + self.jw * (omega - st.omega_pp) / (dt + st.dt_prev) if have else 0.0
+        road = (1.0 - self.cfg.torque_align) * st.tb_prev + self.cfg.torque_align * st.tb_pp + self.jw * (omega - st.omega_pp) / (dt + st.dt_prev) if have else 0.0
         lam_then = st.lam_prev
         st.omega_pp, st.omega_prev, st.tb_pp, st.tb_prev, st.lam_prev, st.dt_prev = st.omega_prev, omega, st.tb_prev, tb_nm, lam_mag, dt
         st.t += dt
@@ -133,7 +139,7 @@ class PeakSeeker:
         st.c_fl += a * (df * dl - st.c_fl)
         st.c_ll += a * (dl * dl - st.c_ll)
         st.n += dt
-        if st.n >= window and st.c_ll > (0.25 * c.dither * st.lam_c) ** 2 and st.m_f > 0 and st.m_l > 0:
+        if st.n >= window and st.c_ll > (0.1 * c.dither * st.lam_c) ** 2 and st.m_f > 0 and st.m_l > 0:
             e = (st.c_fl / st.c_ll) * st.m_l / st.m_f  # d ln F / d ln slip
             excess = abs(e) - c.elasticity_deadband
             # a valve at its limit does not follow the target: the slip's motion is then the

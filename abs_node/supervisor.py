@@ -85,6 +85,7 @@ class Frozen:
     t_s: float = 0.0  # time the reading has been frozen
     dv_mps: float = 0.0  # the vehicle's speed change since (accelerometer, bias removed)
     p0: tuple[float, float] = (0.0, 0.0)  # the brake pressures as it froze
+    dw_brake: float = 0.0  # the wheel speed change the brake torque's change since implies, rad/s
     steady: bool = True  # every sample of the run was at a steady speed
     step: float = 0.0  # the typical change between differing readings (running mean), in the reading's unit
     pairs: float = 0.0  # steady-speed samples seen (forgetting), ...
@@ -103,7 +104,9 @@ class Frozen:
 
 LEARN_SAMPLES = 100  # steady-speed samples before the repetition rule is armed (0.5 s at 5 ms)
 MAX_REPEAT_RATE = 0.2  # a sensor repeating more often than this is not noisy enough for the rule
-STUCK_SLIP_BAND = 0.02  # a braked wheel's slip may drift this much while its reading holds
+STUCK_SLIP_BAND = 0.02  # a braked wheel's slip may drift this much while its reading holds, ...
+STUCK_SLIP_FLOOR_MPS = 0.1  # ... and at least this much of speed (a slow wheel's slip swings wide)
+MIN_DW_BRAKE = 0.1  # rad/s: a brake torque change below this speed effect is no evidence
 FORGET = 1.0 / 4000.0  # the repeat statistics' forgetting per sample (20 s at 5 ms)
 
 
@@ -148,6 +151,8 @@ class Supervisor:
         self.recovery_ns = int(s.recovery_s * 1e9)
         self.required = required
         self.radii = (cfg.front.radius_m, cfg.rear.radius_m)
+        self.kb = (cfg.front.brake_gain_nm_per_bar, cfg.rear.brake_gain_nm_per_bar)
+        self.b3 = cfg.controller.b3_hat  # 1/Jw
         self.edges_per_rev = cfg.controller.wheel_edges_per_rev
         self.hold_stale = cfg.controller.hold_stale
         self.min_repeats = s.stuck_min_repeats
@@ -272,7 +277,7 @@ class Supervisor:
                 # a wheel at slip lam follows the vehicle's speed change times (1 + lam) = rim / v
                 follow = min(1.0, rim[i] / v_est) if v_est > 0.0 else 0.0
                 # a braked wheel's slip varies: the speed change must pass STUCK_SLIP_BAND of the speed
-                band = STUCK_SLIP_BAND * v_est if braking[i] else 0.0
+                band = max(STUCK_SLIP_BAND * v_est, STUCK_SLIP_FLOOR_MPS) if braking[i] else 0.0
                 if self._frozen(st.wheel_frozen[i], omega[i], omega[i] > 0.0 and moving, steady, dt, a_true * follow,
                                 m.pressure_bar, (i,), self._hold_s(omega[i]), speed_scale=self.radii[i], speed_band=band):
                     self.trip(st, "WHEEL_SPEED_STUCK", now_ns, i + 1)
@@ -337,18 +342,20 @@ class Supervisor:
         varies under control)."""
         if f.last is not None and value == f.last:
             if f.n == 0:
-                f.t_s, f.dv_mps, f.p0, f.steady = 0.0, 0.0, pressure, True
+                f.t_s, f.dv_mps, f.p0, f.steady, f.dw_brake = 0.0, 0.0, pressure, True, 0.0
             f.n += 1
             f.t_s += dt
             f.dv_mps += a_true * dt
+            # the torque change acts on the wheel's deceleration: its speed moves by the integral
+            f.dw_brake += sum(self.kb[i] * (pressure[i] - f.p0[i]) for i in wheels) * self.b3 * dt
             f.steady = f.steady and steady
             if f.n < self.min_repeats or f.t_s <= hold_s or not may_change:
                 return False
             need = max(self.stuck_dv, 4.0 * f.step * speed_scale, speed_band)  # well beyond the sensor's own recent steps
             if speed_scale > 0.0 and abs(f.dv_mps) > need and abs(f.dv_mps) > 0.05 * G * f.t_s:
                 return True  # the vehicle's speed changed: a wheel rolling with it must have
-            if any(abs(pressure[i] - f.p0[i]) > self.stuck_dp for i in wheels):
-                return True  # the brake torque changed: so must the wheel's speed, the deceleration
+            if any(abs(pressure[i] - f.p0[i]) > self.stuck_dp for i in wheels) and abs(f.dw_brake) > 4.0 * f.step + MIN_DW_BRAKE:
+                return True  # the brake torque changed, and so, beyond the sensor's resolution, must the wheel's speed
             lim = f.limit(self.alpha, self.min_repeats) if (f.steady or noise_always) else None
             return lim is not None and f.n >= lim
         if f.last is not None and f.steady and steady:  # a run ended at a steady speed: learn from it

@@ -41,6 +41,9 @@ LOCK_MIN_SPEED = 2.0
 EST_MIN_SPEED = 2.0
 
 
+PEDAL_GAP_BAR = 2.0  # a caliper within this of the master cylinder has all the pedal gives
+
+
 def _hold(t_src: np.ndarray, v_src: np.ndarray, t: np.ndarray, default: float = 0.0) -> np.ndarray:
     """Sample-and-hold of (t_src, v_src) at times t."""
     if len(t_src) == 0:
@@ -235,11 +238,17 @@ def _wheel_metrics(data: LogData, t: np.ndarray, v: np.ndarray, k0: int, k1: int
             u = np.where(mode > 0.5, (cmd.get("ApplyDuty" + sfx) - cmd.get("ReleaseDuty" + sfx)) / 100.0, 1.0)
             w["duty_tv_per_s"] = _num(np.sum(np.abs(np.diff(u[mc]))) / dur) if np.sum(mc) > 1 else None
             # the law as a relay: the share of active commands at full apply or full release,
-            # from 0.3 s after control started
+            # from 0.3 s after control started (a speed probe's full release is the estimator's)
             on = mc & (mode > 0.5)
+            if status is not None and len(status):  # not a speed probe's release and reapply
+                on &= _hold(status.t, status.get("Active" + sfx), cmd.t) > 0.5
             if w.get("control_start_s") is not None:
                 on &= cmd.t >= t_p + w["control_start_s"] + 0.3
-            sat = (cmd.get("ApplyDuty" + sfx) >= 99.9) | (cmd.get("ReleaseDuty" + sfx) >= 99.9)
+            full_apply = cmd.get("ApplyDuty" + sfx) >= 99.9
+            if brake is not None and len(brake):  # at the pedal's own pressure the open inlet is base braking, not a relay
+                gap = _hold(brake.t, brake.get("MasterCylPressure") - brake.get("CaliperPressure" + sfx), cmd.t, 1e9)
+                full_apply &= gap > PEDAL_GAP_BAR
+            sat = full_apply | (cmd.get("ReleaseDuty" + sfx) >= 99.9)
             w["duty_saturated_share"] = _num(np.count_nonzero(on & sat) / np.count_nonzero(on)) if np.any(on) else None
         if brake is not None and len(brake):
             mb = (brake.t >= t_p) & (brake.t <= t[k1])

@@ -1,0 +1,127 @@
+"""The controller's goals, checked cell by cell on a finished family campaign.
+
+    .venv/bin/python bench/campaign_criteria.py OUT [--spec family] [--law robust] [--all]
+
+For each member and scenario (means over the seeds) of the law under test:
+
+- where the member's actuator can bring the wheels to the tyre's peak torque within
+  0.5 s (the peak mu times the wheel's load and radius, over the identified mean torque
+  rate) and the pedal can supply that torque (with 5 % to spare): window efficiency >= 0.97
+  and at least the best baseline's in that cell;
+- everywhere: the duty saturated in at most 10 % of the cycles after the first 0.3 s of
+  control (the worst wheel of the worst seed), no wheel lock above 2 m/s that began under
+  control, no fault latched.
+
+Prints the failing cells (all cells with --all) and a JSON summary on its last line.
+Exits 1 if the campaign is incomplete (a run missing or errored): the figures would be
+of another campaign.
+"""
+
+from __future__ import annotations
+
+import argparse
+import collections
+import json
+import sys
+from pathlib import Path
+from typing import Any
+
+import numpy as np
+import yaml
+
+from abs_common import config as cfgmod
+from abs_common.dbc import data_dir
+from abs_testcell.campaign import load_spec
+from plant_node.config import PlantConfig, SurfaceSpec, resolve_surface
+
+BASELINES = ("bang_bang", "rule_based", "smc")
+
+
+def surface(x: Any):
+    return resolve_surface(SurfaceSpec(x["model"], tuple(x["params"])) if isinstance(x, dict) else x)
+
+
+def peak_mu(sc: dict[str, Any]) -> float:
+    refs = [sc["surfaces"][k] for k in ("front", "rear")]
+    refs += [ch[k] for ch in sc.get("surface_changes", []) for k in ("front", "rear") if k in ch]
+    return max(surface(r).peak[1] for r in refs)
+
+
+def plant(member: str) -> PlantConfig:
+    base = cfgmod.read_yaml(data_dir("configs") / "plant.yaml")
+    pre = dict(cfgmod.read_yaml(data_dir("configs") / "plants" / f"{member}.yaml"))
+    pre.pop("description", None)
+    return cfgmod.build(PlantConfig, cfgmod.deep_merge(base, pre), member)
+
+
+def mean(xs: list[Any]) -> float:
+    return float(np.mean([x if x is not None else 0.0 for x in xs]))
+
+
+def main() -> int:
+    ap = argparse.ArgumentParser()
+    ap.add_argument("out", help="a campaign's output directory (results.jsonl, constants/)")
+    ap.add_argument("--spec", default="family")
+    ap.add_argument("--law", default="robust")
+    ap.add_argument("--all", action="store_true", help="print every cell, not only the failing ones")
+    a = ap.parse_args()
+    out = Path(a.out)
+    spec, _ = load_spec(a.spec)
+    rows = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines() if line.strip()]
+    cells = collections.defaultdict(list)
+    for r in rows:
+        cells[(r["member"], r["scenario"], r["law"])].append(r)
+    missing = [(m, s, law) for m in spec.members for s in spec.scenarios for law in spec.laws
+               if len([r for r in cells[(m, s, law)] if r.get("ok")]) < len(spec.seeds)]
+    if missing:
+        print(f"error: the campaign is incomplete: {len(missing)} cells lack runs (first: {missing[0]})", file=sys.stderr)
+        return 1
+    failing, n_goal = [], 0
+    print(f"{'member':15s} {'scenario':14s} {'reach s':>8} {a.law:>7} {'best baseline':>22} {'sat max':>8} {'locks':>6} faults")
+    for m in spec.members:
+        const = yaml.safe_load((out / "constants" / f"{m}.yaml").read_text())["controller"]
+        rate = const["ga_hat_nm_per_ms"] * 0.5 * (const["beta_range"][0] + const["beta_range"][1])  # N m/ms
+        p = plant(m)
+        for s, sc in spec.scenarios.items():
+            torque = [peak_mu(sc) * w.normal_load_n * w.radius_m for w in (p.front, p.rear)]
+            reach = max(torque) / (rate * 1000.0)
+            goal = reach <= 0.5 and all(t < 0.95 * p.hydraulics.master_max_bar * w.brake_gain_nm_per_bar for t, w in zip(torque, (p.front, p.rear)))
+            n_goal += goal
+            rr = cells[(m, s, a.law)]
+            eff = mean([r.get("efficiency") for r in rr])
+            bases = {law: mean([r.get("efficiency") for r in cells[(m, s, law)]]) for law in BASELINES if cells[(m, s, law)]}
+            best = max(bases, key=bases.get) if bases else None
+            sat = max((r.get("duty_saturated_max") or 0.0) for r in rr)
+            locks = sum(int(r.get("lock_events_active") or 0) for r in rr)
+            faults = sorted({r["fault"] for r in rr if r.get("fault")})
+            why = []
+            if goal and eff < 0.97:
+                why.append("efficiency < 0.97")
+            if goal and best and eff < bases[best]:
+                why.append("below the best baseline")
+            if sat > 0.10:
+                why.append("saturated > 10 %")
+            if locks:
+                why.append("lock under control")
+            if faults:
+                why.append("fault")
+            if why:
+                failing.append({"member": m, "scenario": s, "why": why, "efficiency": round(eff, 4), "saturated": round(sat, 3), "locks": locks})
+            if why or a.all:
+                b = f"{bases[best]:.4f} ({best})" if best else "-"
+                print(f"{m:15s} {s:14s} {reach:7.2f}{'*' if goal else ' '} {eff:7.4f} {b:>22} {sat:8.3f} {locks:6d} {','.join(faults) or '-'}  {'; '.join(why)}")
+    faults_all = collections.Counter(f"{r['member']}: {r['fault']}" for r in rows if r.get("fault"))
+    summary = {
+        "benchmark": "campaign_criteria", "campaign": str(out), "law": a.law, "runs": len(rows),
+        "cells": len(spec.members) * len(spec.scenarios), "efficiency_goal_cells": n_goal,
+        "failing_cells": len(failing),
+        "failing_by_reason": dict(collections.Counter(w for f in failing for w in f["why"])),
+        "faults_all_laws": dict(faults_all),
+    }
+    print("(* = the actuator reaches the peak within 0.5 s: the efficiency goal applies)")
+    print(json.dumps(summary))
+    return 0
+
+
+if __name__ == "__main__":
+    sys.exit(main())
