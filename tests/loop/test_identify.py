@@ -105,3 +105,14 @@ def test_identify_command(tmp_path):
     p = run_py(["-m", "abs_testcell.cli", "run", "fig5_dry_slip010", "--out", str(tmp_path / "f5"), "--no-plot"])
     q = run_py(["-m", "abs_node.cli", "identify", str(tmp_path / "f5" / "run.log")])
     assert q.returncode == 1 and q.stderr.strip().startswith("error:") and "no commissioning run: the controller ran the robust law" in q.stderr, q.stderr
+
+
+@pytest.mark.parametrize("member, lo, hi", [("drum", 0.4, 0.8), ("sensor_ideal", 0.0, 0.2)])
+def test_the_speed_readings_timing_for_the_peak_seeker(member, lo, hi, tmp_path):
+    """A toothed sensor's reading is its speed's mean over the period before it (about half a
+    period older than the pressure sampled with it); an ideal sensor's is instantaneous. The
+    peak seeker pairs torque and deceleration by it (a wrong pairing biases its slope)."""
+    res, _, cfg, _ = commission(member, tmp_path)
+    found = identify(read_log(res.log_path), cfg)
+    assert all(lo <= w.speed_delay_periods <= hi for w in found.wheels), [w.speed_delay_periods for w in found.wheels]
+    assert lo <= fragment(found, cfg)["controller"]["peak_seeking"]["torque_align"] <= hi

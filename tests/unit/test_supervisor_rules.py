@@ -148,6 +148,19 @@ def test_frozen_wheel_while_its_brake_pressure_rises_is_stuck(contract):
     assert r.st.fault == "WHEEL_SPEED_STUCK" and states.index("FAULT") <= 4
 
 
+def test_wheel_at_its_slip_turning_point_while_the_pressure_falls_is_healthy(contract):
+    """Seen in the campaign (rate_3, a 3 N m/ms valve): the wheel at the bottom of a slip
+    swing holds its reading for 20 ms while the release lowers the pressure by 6 bar. The
+    torque change moves the wheel's deceleration, and so its speed only by the integral
+    (here 0.6 rad/s, within four of the sensor's 0.3 rad/s steps): no evidence."""
+    r = Rig(contract)
+    r.omega = 36.0
+    for k in range(20):  # the sensor's steps at this speed: 0.3 rad/s
+        r.cycle(omega=36.0 + 0.3 * (k % 2), accel=-0.5, pressure=61.0)
+    states = [r.cycle(omega=36.45, accel=-0.5, pressure=61.0 - 2.1 * k).state for k in range(4)]
+    assert "FAULT" not in states, r.st.fault
+
+
 def test_noise_free_sensors_at_a_steady_speed_are_healthy(contract):
     """A wheel sensor and an accelerometer without noise read the same at a steady speed:
     no stuck fault however long (the issue's false WHEEL_SPEED_STUCK after 50 ms)."""
