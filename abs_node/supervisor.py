@@ -104,7 +104,7 @@ class Frozen:
 
 LEARN_SAMPLES = 100  # steady-speed samples before the repetition rule is armed (0.5 s at 5 ms)
 MAX_REPEAT_RATE = 0.2  # a sensor repeating more often than this is not noisy enough for the rule
-STUCK_SLIP_BAND = 0.02  # a braked wheel's slip may drift this much while its reading holds, ...
+STUCK_SLIP_BAND = 0.08  # a braked wheel's slip may swing this much while its reading holds (seen: 0.04 at 2.4 m/s), ...
 STUCK_SLIP_FLOOR_MPS = 0.1  # ... and at least this much of speed (a slow wheel's slip swings wide)
 MIN_DW_BRAKE = 0.1  # rad/s: a brake torque change below this speed effect is no evidence
 FORGET = 1.0 / 4000.0  # the repeat statistics' forgetting per sample (20 s at 5 ms)
