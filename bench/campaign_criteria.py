@@ -30,9 +30,14 @@ import numpy as np
 import yaml
 
 from abs_common import config as cfgmod
-from abs_common.dbc import data_dir
 from abs_testcell.campaign import load_spec
-from plant_node.config import PlantConfig, SurfaceSpec, resolve_surface
+from plant_node.config import (
+    PlantConfig,
+    SurfaceSpec,
+    default_plant_path,
+    plant_preset,
+    resolve_surface,
+)
 
 BASELINES = ("bang_bang", "rule_based", "smc")
 
@@ -48,10 +53,9 @@ def peak_mu(sc: dict[str, Any]) -> float:
 
 
 def plant(member: str) -> PlantConfig:
-    base = cfgmod.read_yaml(data_dir("configs") / "plant.yaml")
-    pre = dict(cfgmod.read_yaml(data_dir("configs") / "plants" / f"{member}.yaml"))
-    pre.pop("description", None)
-    return cfgmod.build(PlantConfig, cfgmod.deep_merge(base, pre), member)
+    """The member's plant: the plant config with its family preset (as a run of it gets)."""
+    base = cfgmod.read_yaml(default_plant_path())
+    return cfgmod.build(PlantConfig, cfgmod.deep_merge(base, plant_preset(member)), member)
 
 
 def mean(xs: list[Any]) -> float:
