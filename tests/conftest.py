@@ -43,10 +43,15 @@ def run_py(args: list[str], timeout: float = 120, env: dict | None = None, **kw)
     return subprocess.run([sys.executable, *args], capture_output=True, text=True, timeout=timeout, env=e, cwd=ROOT, **kw)
 
 
-def wait_ready(proc: subprocess.Popen, ready: Path, timeout: float = 60.0) -> None:
+def wait_ready(proc: subprocess.Popen, ready: Path, timeout: float | None = None) -> None:
     """Wait until a started process wrote its ready file; fail at once (with its stderr)
-    if it exits first, or after ``timeout`` seconds."""
+    if it exits first, or after ``timeout`` seconds (60 s; 300 s in the software-emulated
+    VM, where starting Python with numpy and cantools has been seen to take over 60 s
+    while other processes start beside it)."""
     import time
+
+    if timeout is None:
+        timeout = 300.0 if os.environ.get("ABS_EMULATED_GUEST") else 60.0
 
     end = time.monotonic() + timeout
     while not ready.exists():
