@@ -208,6 +208,12 @@ class SlipLaw:
             return u
         st.held += 1
         st.held_s = since
+        if st.u < 0.0 and inp.lam < inp.target:
+            # no new tooth edge while a release is under way on a wheel slipping beyond
+            # its target: the wheel has turned less than a tooth, so it is no faster than
+            # its last reading and its slip at least as deep; holding here would let a
+            # wheel that collapses (a mu drop) lock between edges. Keep releasing.
+            return self.continue_release(st, inp.tb_max, inp.dt, gain_x(st.mode, inp.x1, inp.x2, inp.lam), self.measurement_delay(inp.x2, inp.dt))
         return self.hold(st)
 
     def start(self, st: WheelControlState, mode: int, lam: float, x: float, tb_now: float) -> None:
@@ -269,14 +275,31 @@ class SlipLaw:
         ga = self.ga_hat
         tb0 = st.tbc
         if self.model == "integrator_lag":
-            s0 = st.v_prev
-            need = (tbc - tb0) / ga - s0 * self.lag_end
+            need = (tbc - tb0) / ga - st.v_prev * self.lag_end
             u = sat(need / (dt - self.lag_end), -1.0, 1.0)
+        else:
+            u = sat((tbc - tb0) / (ga * dt), -1.0, 1.0)
+        self._advance(st, u, tb_max, dt, x, d)
+        st.lam = lam
+        return u
+
+    def continue_release(self, st: WheelControlState, tb_max: float, dt: float, x: float, d: float) -> float:
+        """A period without a new slip sample in which the last release goes on: the
+        torque model advances by it (and w with it, as after a step)."""
+        u = st.u
+        self._advance(st, u, tb_max, dt, max(x, 1e-3), d)
+        return u
+
+    def _advance(self, st: WheelControlState, u: float, tb_max: float, dt: float, x: float, d: float) -> None:
+        """The torque model over a period at duty ``u``, and w(k) from the torque it says acted."""
+        ga = self.ga_hat
+        tb0 = st.tbc
+        if self.model == "integrator_lag":
+            s0 = st.v_prev
             tb1 = tb0 + ga * (u * dt + (s0 - u) * self.lag_end)
             avg = tb0 + ga * (0.5 * u * dt + (s0 - u) * self.lag_avg)
             st.v_prev = u + (s0 - u) * self.p
         else:
-            u = sat((tbc - tb0) / (ga * dt), -1.0, 1.0)
             tb1 = tb0 + ga * dt * u
             avg = tb1 if self.model == "integrator" else 0.5 * (tb0 + tb1)
         tb1 = sat(tb1, 0.0, tb_max)
@@ -294,9 +317,7 @@ class SlipLaw:
         else:
             acted = (1.0 - f) * hist[m] + f * hist[m + 1]
         st.w = -(self.b3_hat / x) * acted
-        st.lam = lam
         st.u = u
-        return u
 
 
 class RuleBasedAbs:
