@@ -52,6 +52,7 @@ class PeakSeekConfig:
     max_saturated: float = field(0.1, ge=0, le=1, doc="the target holds, and the dither stops, while more than this share of recent duties (saturation_window_ms) were full apply or full release: a valve too slow to follow")
     saturation_window_ms: float = field(1000.0, gt=0, doc="time constant of that share")
     jump_share: float = field(0.3, gt=0, doc="a road torque this share away from its running mean is a new surface, not the curve: the slope is measured afresh after settle_ms")
+    min_speed_mps: float = field(5.0, ge=0, doc="below this estimated vehicle speed the target holds: the wheel's few tooth edges per period make its slope estimate wander (seen at 2-4 m/s on a light wheel, past the peak into a lock)")
 
     def __post_init__(self) -> None:
         lo, hi = self.slip_range

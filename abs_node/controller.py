@@ -65,6 +65,7 @@ class WheelController:
         valve_rate = c.ga_hat_nm_per_ms * c.beta_range[0]  # the slowest torque rate the design holds for
         self.seeker = PeakSeeker(ps, c.b3_hat, valve_rate) if ps.enabled and law is not None and not law.always_active else None
         self.seek = SeekState()
+        self.seek_min_speed = ps.min_speed_mps
         self.braking_target = wheel.target_slip  # the seeker's, while it runs
 
     @property
@@ -137,9 +138,12 @@ class WheelController:
             inp = self.inp  # one LawInput per wheel, filled each cycle
             inp.lam, inp.x1, inp.x2, inp.new_edge, inp.dt_sample = lam, x1, x2, new_edge, m.dt
             if braking and self.seeker is not None and m.fresh:
-                self.braking_target = -self.seeker.step(
-                    self.seek, -lam_raw, wp.brake_gain_nm_per_bar * m.pressure_bar[i], x2, m.dt or dt, abs(c.u) >= 0.999
-                )
+                if v < self.seek_min_speed:  # too few tooth edges for a slope: the target holds
+                    self.seeker.pause(self.seek, x2)
+                else:
+                    self.braking_target = -self.seeker.step(
+                        self.seek, -lam_raw, wp.brake_gain_nm_per_bar * m.pressure_bar[i], x2, m.dt or dt, abs(c.u) >= 0.999
+                    )
             inp.target = self.braking_target if braking else wp.spin_target_slip
             inp.supply_bar = m.master_bar if braking else self.supply_bar
             inp.tb_max = wp.brake_gain_nm_per_bar * inp.supply_bar
