@@ -85,3 +85,32 @@ def test_dither_is_a_share_of_the_target():
     st.t = 1.0 / (4 * seeker.cfg.dither_hz)  # the sine's crest
     assert seeker.target(st) == pytest.approx(0.2 * (1 + seeker.cfg.dither))
     assert math.isclose(st.lam_c, 0.2)
+
+
+def test_the_target_holds_below_the_seekers_minimum_speed():
+    # below peak_seeking.min_speed_mps the wheel gives too few tooth edges for a slope
+    from abs_node.config import load_abs
+    from abs_node.controller import WheelController, make_law
+    from abs_node.inputs import Measurements
+
+    cfg = load_abs(None, {"controller": {"peak_seeking": {"enabled": True, "min_speed_mps": 5.0}}}, "test")
+    lw, _ = make_law(cfg)
+    w = WheelController(cfg, cfg.front, 0, lw)
+    r = cfg.front.radius_m
+
+    def at(v, slip):
+        om = v / r * (1 - slip)
+        m = Measurements(fresh=True, complete=True, omega=(om, v / r), rim=(om * r, v), accel_mps2=-5.0,
+                         pedal=True, pressure_bar=(60.0, 60.0), master_bar=60.0)
+        return w.update(m, v, True)
+
+    at(4.0, 0.12)
+    assert w.active and w.seeker is not None
+    steps = []
+    orig = w.seeker.step
+    w.seeker.step = lambda *a, **k: steps.append(1) or orig(*a, **k)
+    for k in range(200):
+        at(4.0 - 0.005 * k, 0.12 + 0.05 * math.sin(k / 3))
+    assert steps == [] and w.braking_target == cfg.front.target_slip
+    at(6.0, 0.12)
+    assert steps == [1]

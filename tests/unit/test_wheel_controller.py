@@ -56,6 +56,25 @@ def test_a_repeated_reading_holds_the_valves_then_steps_over_the_elapsed_time():
     assert w.st.held == 0 and u != 0.0
 
 
+def test_a_release_goes_on_between_tooth_edges_while_the_wheel_slips_beyond_its_target():
+    # a collapsing wheel (a mu drop): the law releases; its next readings repeat (no edge
+    # within a period at that speed) and the release must go on, not hold, or it locks
+    w = wheel()
+    w.update(meas(V / 0.3 * 0.88), V, True)
+    _, u = w.update(meas(V / 0.3 * 0.60), V, True)
+    assert u == -1.0
+    tb = w.st.tbc
+    held = [w.update(meas(V / 0.3 * 0.60), V, False)[1] for _ in range(2)]
+    assert held == [-1.0, -1.0] and w.st.held == 2
+    assert w.st.tbc < tb  # the torque model follows the release
+    # a wheel back within its target on a repeated reading holds as before
+    w = wheel()
+    w.update(meas(V / 0.3 * 0.88), V, True)
+    w.update(meas(V / 0.3 * 0.60), V, True)
+    w.update(meas(V / 0.3 * 0.95), V, True)  # slip now 5 %, within the 10 % target
+    assert w.update(meas(V / 0.3 * 0.95), V, False)[1] == 0.0 and w.st.held == 1
+
+
 def test_no_law_and_stale_cycles_give_no_duty():
     w = wheel("none")
     assert w.update(meas(V / 0.3 * 0.5), V, True) == (pytest.approx(-0.5), 0.0) and not w.active
