@@ -40,9 +40,12 @@ def data_dir(kind: str) -> Path:
 
 def shipped_path(path: str | os.PathLike[str]) -> Path:
     """``path`` as given when it exists or is absolute; else a relative ``dbc/...`` or
-    ``configs/...`` path is looked up among the shipped data (so a config written for the
+    ``configs/...`` path, or a bare DBC name (``abs_vehicle.dbc``), is looked up among the shipped data (so a config written for the
     checkout, e.g. ``key_file: configs/keys/demo_cmd.key``, works from any install)."""
     p = Path(os.path.expandvars(str(path)))
+    if len(p.parts) == 1 and p.suffix == ".dbc" and not p.exists():  # a shipped DBC by its name
+        cand = data_dir("dbc") / p.name
+        return cand if cand.exists() else p
     if p.is_absolute() or p.exists() or not p.parts or p.parts[0] not in ("dbc", "configs"):
         return p
     cand = data_dir(p.parts[0]).joinpath(*p.parts[1:])
@@ -172,6 +175,31 @@ class Contract:
             ),
             cantools_message=msg,
         )
+
+    @property
+    def channels(self) -> tuple:
+        """The braked wheels this contract carries (``abs_common.channels``), from the
+        WHEEL_SPEEDS message's WheelSpeed_* signals: 2 on the test cell, 4 on the car."""
+        ch = getattr(self, "_channels", None)
+        if ch is None:
+            from .channels import channels_of
+
+            ws = self.messages.get("WHEEL_SPEEDS")
+            if ws is None:
+                raise UserError(f"{self.path}: no message WHEEL_SPEEDS (the wheels' speeds name the channels)", 2)
+            try:
+                ch = channels_of([s.name for s in ws.cantools_message.signals])
+            except ValueError as exc:
+                raise UserError(f"{self.path}: {exc}", 2) from None
+            self._channels = ch
+        return ch
+
+    def signal_message(self, signal: str, senders: str | None = None) -> str | None:
+        """The message that carries ``signal`` (of a node ``senders``, if given), or None."""
+        for m in self.messages.values():
+            if signal in m.signals and (senders is None or senders in m.senders):
+                return m.name
+        return None
 
     def message(self, name: str) -> MessageSpec:
         try:

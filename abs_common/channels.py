@@ -1,0 +1,56 @@
+"""The wheels a contract (DBC) carries: its brake channels.
+
+The DBC is the single source of truth for how many wheels there are: the test cell's
+``abs_testcell.dbc`` has two (``WheelSpeed_F``, ``WheelSpeed_R``), the car's
+``abs_vehicle.dbc`` four (``_FL``, ``_FR``, ``_RL``, ``_RR``). Every per-wheel signal of
+a contract is the signal's stem plus the channel's suffix (``CaliperPressure_RL``).
+The nodes and the tools take the channel list from here, in the DBC's order.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass
+
+WHEEL_SPEED_STEM = "WheelSpeed"
+_NAMES = {"F": "front", "R": "rear", "FL": "front_left", "FR": "front_right", "RL": "rear_left", "RR": "rear_right"}
+
+
+@dataclass(frozen=True)
+class Channel:
+    """One braked wheel: its DBC suffix (``_FL``), its name (``front_left``), its axle
+    (``front``/``rear``: the wheel parameters of a config are per axle) and its side
+    (``left``/``right``; ``""`` on the test cell, one wheel per axle)."""
+
+    index: int
+    suffix: str
+    name: str
+    axle: str
+    side: str
+
+    def sig(self, stem: str) -> str:
+        return stem + self.suffix
+
+
+def channels_of(signal_names: list[str] | tuple[str, ...]) -> tuple[Channel, ...]:
+    """The channels from the wheel-speed message's signal names, in their order."""
+    out: list[Channel] = []
+    for name in signal_names:
+        if not name.startswith(WHEEL_SPEED_STEM + "_"):
+            continue
+        code = name[len(WHEEL_SPEED_STEM) + 1:]
+        if code not in _NAMES:
+            raise ValueError(f"{name}: a wheel suffix must be one of {', '.join('_' + c for c in _NAMES)}")
+        axle = "front" if code[0] == "F" else "rear"
+        side = {"L": "left", "R": "right"}.get(code[1:], "")
+        out.append(Channel(len(out), "_" + code, _NAMES[code], axle, side))
+    if len(out) not in (2, 4):
+        raise ValueError(f"the wheel-speed message has {len(out)} {WHEEL_SPEED_STEM}_* signals: 2 (front, rear) or 4 (FL, FR, RL, RR) are supported")
+    return tuple(out)
+
+
+def wheel_mask(indices: list[int] | tuple[int, ...]) -> int:
+    """ABS_STATUS/ABS_DIAG FaultWheel: bit i for channel i (the test cell's 1 front, 2 rear, 3 both)."""
+    m = 0
+    for i in indices:
+        m |= 1 << i
+    return m
