@@ -76,6 +76,7 @@ class ControllerConfig:
     wheel_edges_per_rev: int = field(96, ge=0, le=4000, doc="edges per turn the speed sensors time (48 teeth, both flanks); adds half an edge interval to measurement_delay (0: do not)")
     supply_bar: float = field(0.0, ge=0, le=400, doc="pump pressure available to the inlet valves in antispin (0: none)")
     peak_seeking: PeakSeekConfig = field(default_factory=PeakSeekConfig)
+    rear_select_low: bool = field(False, doc="four channels (a car): one controller for the rear axle on the rear wheel that slips more, its command to both rear valves (production ABS's select-low: equal rear brake forces, the rear's side force kept on split mu); off: every wheel on its own, as the paper")
 
     @property
     def total_delay(self) -> float:
@@ -181,6 +182,15 @@ class AbsConfig:
     @property
     def dt(self) -> float:
         return self.period_ms / 1000.0
+
+    def axle(self, name: str) -> WheelParams:
+        """The wheel parameters of an axle (``front``/``rear``): both wheels of a car's axle share them."""
+        return self.front if name == "front" else self.rear
+
+    def check_channels(self, channels: tuple) -> None:
+        """One line unless the configuration suits the contract's channels."""
+        if self.controller.rear_select_low and len(channels) != 4:
+            raise ConfigError(f"controller.rear_select_low needs a car's four channels; the DBC ({self.dbc or 'abs_testcell.dbc'}) has {len(channels)}")
 
 
 def default_abs_path() -> Path:

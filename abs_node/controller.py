@@ -78,6 +78,10 @@ class WheelController:
         slip control this cycle."""
         return self.st.active and self.st.probing
 
+    def slip_of(self, m: Measurements, v: float, i: int) -> float:
+        """The slip of channel ``i``'s reading at the estimated speed ``v`` (unfiltered)."""
+        return slip_braking(v / self.radius, m.omega[i])
+
     def passive(self) -> None:
         """INIT, DEGRADED or FAULT: the valves are not controlled."""
         self.st.active = False

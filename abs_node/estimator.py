@@ -51,8 +51,13 @@ class EstimatorState:
     probe_free: int = 0  # consecutive samples the probed wheel has rolled free
     probe_spun: bool = False  # the probed wheel has spun up since its release
     r_learned: float = 0.0  # the free wheels' measurement noise seen in the innovations, m^2/s^2
-    rim_prev: tuple[float, float] = (0.0, 0.0)
-    rim_acc: tuple[float, float] = (0.0, 0.0)  # low-passed wheel rim accelerations, m/s^2
+    rim_prev: tuple[float, ...] = (0.0, 0.0)  # per channel
+    rim_acc: tuple[float, ...] = (0.0, 0.0)  # low-passed wheel rim accelerations, m/s^2
+
+    @classmethod
+    def of(cls, n: int) -> "EstimatorState":
+        """A start state for ``n`` channels."""
+        return cls(rim_prev=(0.0,) * n, rim_acc=(0.0,) * n)
 
     @property
     def sigma_v(self) -> float:
@@ -60,14 +65,20 @@ class EstimatorState:
         return math.sqrt(max(0.0, self.p_vv))
 
 
-PROBE_WHEEL = 1  # the rear: the least-braked wheel
+PROBE_WHEEL = 1  # the test cell's rear: the least-braked wheel (a car's: its first rear wheel)
 SETTLE_S = 0.25  # free rolling after a start before the wheels tell the bias
 PROBE_SAMPLES = 6  # free-rolling samples of the probed wheel that end a probe
 
 
 class SpeedEstimator:
-    def __init__(self, cfg: AbsConfig) -> None:
+    def __init__(self, cfg: AbsConfig, channels: tuple | None = None) -> None:
+        """``channels``: the contract's (default: the test cell's front and rear)."""
         e = cfg.estimator
+        rear = [c.index for c in channels if c.axle == "rear"] if channels else [PROBE_WHEEL]
+        self.n = len(channels) if channels else 2
+        # the least-braked wheel (the rear proportioning valve sees to it), released for probes
+        self.probe_wheel = rear[0]
+        self.rear_pair = tuple(rear) if len(rear) == 2 else None
         # the sensor's first-order lag, plus half a period: AccelX is the mean over the last period
         self.tau = e.accel_lag_ms / 1000.0 + 0.5 * cfg.dt
         self.r = e.wheel_noise_mps**2
@@ -87,10 +98,10 @@ class SpeedEstimator:
     def update(
         self,
         st: EstimatorState,
-        rim: tuple[float, float],
+        rim: tuple[float, ...],
         accel_mps2: float,
-        pressure_bar: tuple[float, float],
-        controlled: tuple[bool, bool],
+        pressure_bar: tuple[float, ...],
+        controlled: tuple[bool, ...],
         pedal: bool,
         dt: float,
     ) -> float:
@@ -103,7 +114,7 @@ class SpeedEstimator:
             st.p_vv, st.p_vb, st.p_bb = self.r, 0.0, self.p_bb0
             st.initialized = True
         ra = tuple(
-            st.rim_acc[i] + self.acc_alpha * ((rim[i] - st.rim_prev[i]) / dt - st.rim_acc[i]) for i in range(2)
+            st.rim_acc[i] + self.acc_alpha * ((rim[i] - st.rim_prev[i]) / dt - st.rim_acc[i]) for i in range(self.n)
         )
         st.rim_acc = ra  # type: ignore[assignment]
         st.rim_prev = rim
@@ -118,25 +129,27 @@ class SpeedEstimator:
         pvb = st.p_vb - dt * st.p_bb
         pbb = st.p_bb + self.q_b * dt
         # ---- the reference: free-rolling wheels
-        if st.probe and ra[PROBE_WHEEL] - a > 0.3 * G:
+        pw = self.probe_wheel
+        if st.probe and ra[pw] - a > 0.3 * G:
             st.probe_spun = True  # the released wheel spins up towards the vehicle's speed
         free = [
             not controlled[i]
             and pressure_bar[i] < self.free_bar
             and abs(ra[i] - a) < 0.3 * G
             # a probed wheel has measured nothing before it has spun up (it still slips)
-            and (not st.probe or i != PROBE_WHEEL or st.probe_spun)
-            for i in range(2)
+            and (not st.probe or i != pw or st.probe_spun)
+            for i in range(self.n)
         ]
         ref = None
-        if free[0] and free[1]:
-            hi, lo = max(rim), min(rim)
+        fr = [rim[i] for i in range(self.n) if free[i]]
+        if len(fr) >= 2:
+            hi, lo = max(fr), min(fr)
             if hi - lo <= self.spread * max(hi, 1.0):
                 ref = 0.5 * (hi + lo)
             else:  # wheels disagree: the slower one under traction, the faster one under braking
                 ref = hi if pedal else lo
-        elif free[0] or free[1]:
-            ref = rim[0] if free[0] else rim[1]
+        elif fr:
+            ref = fr[0]
         if ref is not None:
             err = ref - v_pred
             r = max(self.r, st.r_learned)
@@ -163,7 +176,7 @@ class SpeedEstimator:
             st.corrected = False
             if pedal:  # a braked wheel faster than the estimate: the estimate is low, the wheel measures it
                 # (not the probed wheel: spinning up, it is below the vehicle until it is free)
-                top = rim[1 - PROBE_WHEEL] if st.probe else max(rim)
+                top = max(rim[i] for i in range(self.n) if i != pw) if st.probe else max(rim)
                 if top > st.v * 1.005:
                     k_v, k_b = pvv / (pvv + self.r), pvb / (pvv + self.r)
                     err = top / 1.005 - st.v
@@ -173,11 +186,11 @@ class SpeedEstimator:
         st.p_vv, st.p_vb, st.p_bb = pvv, pvb, pbb
         if st.v < 0.0:
             st.v = 0.0
-        self._probe(st, controlled, dt, ref is not None and free[PROBE_WHEEL])
+        self._probe(st, controlled, dt, ref is not None and free[pw])
         st.confidence = 100.0 * math.exp(-2.0 * st.sigma_v)
         return st.v
 
-    def _probe(self, st: EstimatorState, controlled: tuple[bool, bool], dt: float, probed_free: bool) -> None:
+    def _probe(self, st: EstimatorState, controlled: tuple[bool, ...], dt: float, probed_free: bool) -> None:
         """Ask for a probe when the speed's uncertainty (2 sigma) passes three quarters of
         the tolerance during ABS control; end it once the probed wheel has measured the
         speed PROBE_SAMPLES times in a row (or after ``probe_max_s``)."""
@@ -189,7 +202,7 @@ class SpeedEstimator:
             return
         if (
             self.probe_on
-            and controlled[PROBE_WHEEL]
+            and controlled[self.probe_wheel]
             and st.v > self.probe_min_speed
             and 2.0 * st.sigma_v > 0.75 * self._tolerance(st.v)
         ):

@@ -26,19 +26,38 @@ class Measurements:
     fresh: bool  # a new trigger frame came since the last cycle
     complete: bool  # every sensor message has been received (the fields below are valid)
     dt: float = 0.0  # s since the previous trigger frame (its arrival: receive time, simulation time, log time)
-    omega: tuple[float, float] = (0.0, 0.0)  # wheel angular speeds, rad/s
-    rim: tuple[float, float] = (0.0, 0.0)  # rim speeds omega * r, m/s
+    omega: tuple[float, ...] = (0.0, 0.0)  # wheel angular speeds per channel (the DBC's order), rad/s
+    rim: tuple[float, ...] = (0.0, 0.0)  # rim speeds omega * r, m/s
     accel_mps2: float = 0.0  # longitudinal acceleration, m/s^2 (braking negative)
     drum_mps: float = 0.0  # the test cell's drum reference speed, m/s
     pedal: bool = False
-    pressure_bar: tuple[float, float] = (0.0, 0.0)  # brake pressure per wheel (caliper or master)
+    pressure_bar: tuple[float, ...] = (0.0, 0.0)  # brake pressure per wheel (caliper or master)
     master_bar: float = 0.0
+
+    def select(self, into: int, source: int) -> "Measurements":
+        """These measurements with channel ``into`` reading what channel ``source`` reads
+        (select-low: the axle's controller sees its lower wheel)."""
+        if into == source:
+            return self
+
+        def put(t: tuple) -> tuple:
+            return tuple(t[source] if i == into else x for i, x in enumerate(t))
+
+        return Measurements(self.fresh, self.complete, self.dt, put(self.omega), put(self.rim), self.accel_mps2, self.drum_mps,
+                            self.pedal, put(self.pressure_bar), self.master_bar)
 
 
 class Inputs:
-    def __init__(self, cfg: AbsConfig) -> None:
+    def __init__(self, cfg: AbsConfig, channels: tuple | None = None) -> None:
+        """``channels``: the contract's (``Contract.channels``; default the test cell's front and rear)."""
+        from abs_common.channels import channels_of
+
         self.trigger = cfg.trigger
-        self.radii = (cfg.front.radius_m, cfg.rear.radius_m)
+        self.ch = channels or channels_of(["WheelSpeed_F", "WheelSpeed_R"])
+        self.n = len(self.ch)
+        self.radii = tuple(cfg.axle(c.axle).radius_m for c in self.ch)
+        self.speed_sigs = tuple(c.sig("WheelSpeed") for c in self.ch)
+        self.caliper_sigs = tuple(c.sig("CaliperPressure") for c in self.ch)
         self.caliper = cfg.estimator.pressure_source == "caliper"
         c = cfg.controller
         self.edges_per_rev = c.wheel_edges_per_rev
@@ -47,7 +66,7 @@ class Inputs:
         self.dt_min, self.dt_max = 0.25 * cfg.dt, 4.0 * cfg.dt
         self.last_trigger_ns: int | None = None
         self.last_updates = 0
-        self.omega_seen = [-1.0, -1.0]  # last wheel-speed values taken
+        self.omega_seen = [-1.0] * self.n  # last wheel-speed values taken
 
     def read(self, parser: Parser) -> Measurements:
         trig = parser.state(self.trigger)
@@ -65,22 +84,22 @@ class Inputs:
         ws, vm, bs = parser.values("WHEEL_SPEEDS"), parser.values("VEHICLE_MOTION"), parser.values("BRAKE_STATUS")
         if not bs:
             return Measurements(fresh, False, dt)
-        pressure = (bs["CaliperPressure_F"], bs["CaliperPressure_R"]) if self.caliper else (bs["MasterCylPressure"],) * 2
+        pressure = tuple(bs[s] for s in self.caliper_sigs) if self.caliper else (bs["MasterCylPressure"],) * self.n
         if not (ws and vm):
             return Measurements(fresh, False, dt, pressure_bar=pressure)
-        wf, wr = ws["WheelSpeed_F"], ws["WheelSpeed_R"]
+        om = tuple(ws[s] for s in self.speed_sigs)
         r = self.radii
         # (positional: the field order of Measurements; this runs every cycle)
-        return Measurements(fresh, True, dt, (wf, wr), (wf * r[0], wr * r[1]), vm["AccelX"] * G, vm["DrumSpeed"],
+        return Measurements(fresh, True, dt, om, tuple(w * ri for w, ri in zip(om, r)), vm["AccelX"] * G, vm["DrumSpeed"],
                             bool(bs["PedalSwitch"]), pressure, bs["MasterCylPressure"])
 
-    def edges(self, m: Measurements) -> tuple[bool, bool]:
+    def edges(self, m: Measurements) -> tuple[bool, ...]:
         """Per wheel: is this reading a new one? Only on a fresh cycle, which also makes
         it the reading the next is compared with."""
         if not m.fresh:
-            return (False, False)
+            return (False,) * self.n
         out = []
-        for i in range(2):
+        for i in range(self.n):
             w = m.omega[i]
             out.append(
                 w != self.omega_seen[i]
@@ -89,4 +108,4 @@ class Inputs:
                 or not self.hold_stale
             )
             self.omega_seen[i] = w
-        return (out[0], out[1])
+        return tuple(out)

@@ -22,10 +22,10 @@ from abs_common.e2e import Profile2
 from abs_common.secoc import CommandAuth
 from abs_common.wire import BAD_DLC, OK, RESYNC, Codec, Encoder, Parser
 
-from .abscan import READS, STATES, TX, TX_STATUS, WRITES, AbsFrames
+from .abscan import STATES, TX_STATUS, AbsFrames, reads, tx_messages, writes
 from .config import AbsConfig
 from .controller import WheelController, make_law
-from .estimator import PROBE_WHEEL, EstimatorState, SpeedEstimator
+from .estimator import EstimatorState, SpeedEstimator
 from .inputs import Inputs, Measurements
 from .supervisor import FAULT_CODES, PASSIVE_STATES, Link, Supervisor, SupervisorState
 
@@ -39,7 +39,7 @@ BUS_OFF = BUS_STATES.index("BUS_OFF")
 def require_contract(contract: Contract) -> None:
     """A one-line error unless ``contract`` (a DBC) holds what this node reads and sends."""
     contract.require(
-        "abs-node", READS, WRITES,
+        "abs-node", reads(contract), writes(contract),
         {(TX_STATUS, "State"): STATES, (TX_STATUS, "FaultCode"): ("NONE", *FAULT_CODES)},
     )
 
@@ -68,10 +68,14 @@ class CycleView:
     """What the controller saw and did in the last cycle (for status, logs and tests)."""
 
     v_est: float = 0.0
-    slip: list[float] = field(default_factory=lambda: [0.0, 0.0])
+    slip: list[float] = field(default_factory=lambda: [0.0, 0.0])  # per channel
     u: list[float] = field(default_factory=lambda: [0.0, 0.0])
     active: list[bool] = field(default_factory=lambda: [False, False])
     passive: bool = True
+
+    @classmethod
+    def of(cls, n: int) -> "CycleView":
+        return cls(0.0, [0.0] * n, [0.0] * n, [False] * n, True)
 
 
 class AbsNode:
@@ -95,7 +99,10 @@ class AbsNode:
             max_delta_counter=w.max_delta_counter,
             e2e=self.e2e,
         )
-        self.encoder = Encoder(self.contract, TX, self.e2e)
+        self.channels = self.contract.channels
+        self.n = len(self.channels)
+        cfg.check_channels(self.channels)
+        self.encoder = Encoder(self.contract, tx_messages(self.contract), self.e2e)
         signer = CommandAuth(cfg.security, self.contract).signer() if cfg.security.authenticate_commands else None
         self.out = AbsFrames(self.contract, self.encoder, signer)
         self.tx_ids = self.out.ids
@@ -105,18 +112,20 @@ class AbsNode:
         self.sim_time_id = self.sim_spec.frame_id
         self.diag_every = self.contract.message("ABS_DIAG").every_n_periods(cfg.period_ms)
         self.law, self.kv_dt = make_law(cfg)
-        self.estimator = SpeedEstimator(cfg)
-        self.supervisor = Supervisor(cfg, sensors)
+        self.estimator = SpeedEstimator(cfg, self.channels)
+        self.supervisor = Supervisor(cfg, sensors, self.channels)
         self.reset()
 
     def reset(self) -> None:
         cfg = self.cfg
-        self.est = EstimatorState()
-        self.sup = SupervisorState()
-        self.inputs = Inputs(cfg)
-        self.wheels = [WheelController(cfg, wp, i, self.law) for i, wp in enumerate((cfg.front, cfg.rear))]
+        n = self.n
+        self.est = EstimatorState.of(n)
+        self.sup = SupervisorState.of(n)
+        self.inputs = Inputs(cfg, self.channels)
+        self.wheels = [WheelController(cfg, cfg.axle(c.axle), c.index, self.law) for c in self.channels]
         self.ctl = [w.st for w in self.wheels]
-        self.view = CycleView()
+        self.select_low = self.estimator.rear_pair if cfg.controller.rear_select_low and n == 4 else None
+        self.view = CycleView.of(n)
         self.timing = Timing()
         self.cycle = 0
         self.bus_state = 0  # index into BUS_STATES
@@ -175,28 +184,32 @@ class AbsNode:
         """Run one control cycle at ``now_ns`` and return its frames (VALVE_CMD last)."""
         m = self.inputs.read(self.parser)
         ctl, view, sup = self.ctl, self.view, self.sup
-        braking = (ctl[0].active or m.pressure_bar[0] > 2.0, ctl[1].active or m.pressure_bar[1] > 2.0)
+        p = m.pressure_bar
+        braking = tuple(c.active or p[i] > 2.0 for i, c in enumerate(ctl))
         # released: the valves release and the pressure is down (a slow valve takes a while:
         # until then a locked wheel is the brake's doing, not a broken sensor)
         free = self.cfg.estimator.free_rolling_bar
-        released = (ctl[0].active and ctl[0].u < -0.5 and m.pressure_bar[0] <= free,
-                    ctl[1].active and ctl[1].u < -0.5 and m.pressure_bar[1] <= free)
+        released = tuple(c.active and c.u < -0.5 and p[i] <= free for i, c in enumerate(ctl))
         link = self.link
         link.bus_off, link.foreign_frames, link.tx_fail_streak = self.bus_state == BUS_OFF, self.foreign_frames, self.tx_fail_streak
         self.supervisor.check(sup, self.parser, now_ns, m, view.v_est, braking, released, self.timing.last_late, link, self._bias())
         if sup.state in PASSIVE_STATES or not m.complete:
             for w in self.wheels:
                 w.passive()
-            view.active, view.u, view.passive = [False, False], [0.0, 0.0], True
+            view.active, view.u, view.passive = [False] * self.n, [0.0] * self.n, True
             return self._frames()
         if m.fresh:
             view.v_est = self._estimate(m)
         edges = self.inputs.edges(m)
         probe = self.est.probe
-        for i, w in enumerate(self.wheels):
-            view.slip[i], view.u[i] = w.update(m, view.v_est, edges[i], probe and i == PROBE_WHEEL)
-        view.active = [ctl[0].active, ctl[1].active]
-        view.passive = not (view.active[0] or view.active[1])
+        probe_wheel = self.estimator.probe_wheel
+        if self.select_low is not None:
+            self._select_low(m, edges, probe and probe_wheel in self.select_low)
+        else:
+            for i, w in enumerate(self.wheels):
+                view.slip[i], view.u[i] = w.update(m, view.v_est, edges[i], probe and i == probe_wheel)
+        view.active = [c.active for c in ctl]
+        view.passive = not any(view.active)
         sup.state = "ACTIVE" if not view.passive else "READY"
         return self._frames()
 
@@ -209,9 +222,28 @@ class AbsNode:
             self.est.v = m.drum_mps
             self.est.confidence = 100.0
             return m.drum_mps
-        w = self.wheels
-        active = (w[0].active and not w[0].probing, w[1].active and not w[1].probing)
+        active = tuple(w.active and not w.probing for w in self.wheels)
         return self.estimator.update(self.est, m.rim, m.accel_mps2, m.pressure_bar, active, m.pedal, m.dt)
+
+    def _select_low(self, m: Measurements, edges: tuple[bool, ...], probe: bool) -> None:
+        """The front wheels each on their own; the rear axle select-low (as production ABS
+        for stability): one controller on the rear wheel that slips more (the lower wheel
+        speed), its command to both rear valves, so the rear brake forces stay equal and
+        the rear keeps its side force on split mu."""
+        view = self.view
+        a, b = self.select_low
+        for i, w in enumerate(self.wheels):
+            if i not in (a, b):
+                view.slip[i], view.u[i] = w.update(m, view.v_est, edges[i], False)
+        low = a if m.omega[a] <= m.omega[b] else b
+        w = self.wheels[a]  # the axle's controller (its state follows whichever wheel is low)
+        ma = m.select(a, low)
+        slip, u = w.update(ma, view.v_est, edges[low], probe)
+        other = self.wheels[b]
+        other.st.active, other.st.probing, other.st.u = w.st.active, w.st.probing, w.st.u
+        view.slip[a] = slip if low == a else w.slip_of(m, view.v_est, a)
+        view.slip[b] = slip if low == b else w.slip_of(m, view.v_est, b)
+        view.u[a] = view.u[b] = u
 
     def _bus_error(self, msg: can.Message) -> None:
         """Track the CAN controller's state from error frames. Bus-off is a fault (the
@@ -259,13 +291,13 @@ class AbsNode:
         out, cfg, sup = self.out, self.cfg, self.sup
         frames: list[can.Message] = []
         if self.status_frames:
-            frames.append(self._status(sup.state))
+            frames += self._status(sup.state)
             if self.cycle % self.diag_every == 0:
                 frames.append(out.diag(
                     drum=cfg.estimator.source == "drum",
                     bus_state=self.bus_state,
                     law=cfg.controller.law,
-                    targets=(self.wheels[0].target(), self.wheels[1].target()),
+                    targets=tuple(w.target() for w in self.wheels),
                     confidence=self.est.confidence,
                     fault_wheel=sup.fault_wheel if sup.state in ("FAULT", "DEGRADED") else 0,
                     rejected=self.parser.rejected() + self.foreign_frames,
@@ -284,8 +316,10 @@ class AbsNode:
         on = state != "SHUTDOWN"  # the goodbye: no wheel is controlled any more
         fault = self.sup.fault if self.sup.state in ("FAULT", "DEGRADED") else "NONE"
         w = self.wheels  # a wheel released for the estimator's probe is not under slip control
-        return self.out.status(state, (v.active[0] and on and not w[0].probing, v.active[1] and on and not w[1].probing),
-                               fault, v.v_est, v.slip)
+        sup = self.sup
+        return self.out.status(state, tuple(v.active[i] and on and not w[i].probing for i in range(self.n)), fault, v.v_est, v.slip,
+                               confidence=self.est.confidence, fault_wheel=sup.fault_wheel if sup.state in ("FAULT", "DEGRADED") else 0,
+                               rejected=self.parser.rejected() + self.foreign_frames if self.out.in_status else 0)
 
     def command(self, passive: bool = False) -> list[can.Message]:
         """VALVE_CMD (with its authenticator): the view's duties, or all passive; it names
@@ -294,7 +328,7 @@ class AbsNode:
         on = not passive and self.sup.state not in PASSIVE_STATES
         ws = self.parser.values("WHEEL_SPEEDS")
         trigger = int(ws.get("AliveCounter", 0)) if ws else 0
-        return self.out.command(trigger, (v.active[0] and on, v.active[1] and on), v.u)
+        return self.out.command(trigger, tuple(a and on for a in v.active), v.u)
 
     def passive_command(self) -> can.Message:
         """The de-energise command (shutdown, fault): base braking."""
@@ -304,4 +338,4 @@ class AbsNode:
         """What the node sends when it stops: ABS_STATUS in state SHUTDOWN (so a log tells
         the goodbye from a cycle's answer), then the de-energise command, with its
         authenticator when authentication is on."""
-        return self._remember([self._status("SHUTDOWN"), *self.command(passive=True)])
+        return self._remember([*self._status("SHUTDOWN"), *self.command(passive=True)])

@@ -60,7 +60,7 @@ G = 9.80665
 class SupervisorState:
     state: str = "INIT"
     fault: str = "NONE"
-    fault_wheel: int = 0  # 0 none, 1 front, 2 rear, 3 both
+    fault_wheel: int = 0  # bit i for channel i: the test cell's 0 none, 1 front, 2 rear, 3 both
     fault_time_ns: int | None = None
     good_since_ns: int | None = None
     late_streak: int = 0
@@ -73,6 +73,11 @@ class SupervisorState:
     degraded_since_ns: int | None = None  # a message timeout made the valves passive (DEGRADED) at this time
     faults_seen: dict[str, int] = field(default_factory=dict)
     degraded_seen: dict[str, int] = field(default_factory=dict)  # DEGRADED episodes per code
+
+    @classmethod
+    def of(cls, n: int) -> "SupervisorState":
+        """A start state for ``n`` channels."""
+        return cls(wheel_last=[0.0] * n, low_wheel_s=[0.0] * n, wheel_frozen=[Frozen() for _ in range(n)])
 
 
 @dataclass
@@ -139,8 +144,16 @@ TX_FAILURE_CYCLES = 3  # consecutive cycles without a command sent that are a TX
 
 
 class Supervisor:
-    def __init__(self, cfg: AbsConfig, required: tuple[str, ...]) -> None:
-        """``required``: the sensor messages (``Contract.sensor_messages()``)."""
+    def __init__(self, cfg: AbsConfig, required: tuple[str, ...], channels: tuple | None = None) -> None:
+        """``required``: the sensor messages (``Contract.sensor_messages()``); ``channels``:
+        the contract's wheels (default: the test cell's front and rear)."""
+        from abs_common.channels import channels_of
+
+        ch = channels or channels_of(["WheelSpeed_F", "WheelSpeed_R"])
+        self.n = len(ch)
+        self.all_wheels = (1 << self.n) - 1
+        self.qual_sigs = tuple(c.sig("WheelQual") for c in ch)
+        self.speed_sigs = tuple(c.sig("WheelSpeed") for c in ch)
         self.cfg = cfg
         s = cfg.supervisor
         self.max_acc = s.max_wheel_accel_mps2
@@ -150,8 +163,8 @@ class Supervisor:
         self.recovery = s.recovery
         self.recovery_ns = int(s.recovery_s * 1e9)
         self.required = required
-        self.radii = (cfg.front.radius_m, cfg.rear.radius_m)
-        self.kb = (cfg.front.brake_gain_nm_per_bar, cfg.rear.brake_gain_nm_per_bar)
+        self.radii = tuple(cfg.axle(c.axle).radius_m for c in ch)
+        self.kb = tuple(cfg.axle(c.axle).brake_gain_nm_per_bar for c in ch)
         self.b3 = cfg.controller.b3_hat  # 1/Jw
         self.edges_per_rev = cfg.controller.wheel_edges_per_rev
         self.hold_stale = cfg.controller.hold_stale
@@ -195,8 +208,8 @@ class Supervisor:
         now_ns: int,
         m: Measurements,
         v_est: float,
-        braking: tuple[bool, bool],
-        released: tuple[bool, bool],
+        braking: tuple[bool, ...],
+        released: tuple[bool, ...],
         late: bool,
         link: Link | None = None,
         accel_bias_mps2: float = 0.0,
@@ -224,7 +237,7 @@ class Supervisor:
             st.state = "READY"
         code = self.message_fault(parser, now_ns)
         if code is not None:
-            wheel = 3 if code.startswith("WHEEL") or code.startswith("E2E") else 0
+            wheel = self.all_wheels if code.startswith("WHEEL") or code.startswith("E2E") else 0
             if code in TIMEOUT_CODES and st.state != "FAULT" and self.latch_ns > 0:
                 self._degrade(st, code, now_ns, wheel)
             else:
@@ -252,9 +265,9 @@ class Supervisor:
             st.state, st.fault, st.fault_wheel = "DEGRADED", code, wheel
 
     def _plausibility(self, st, ws, vm, now_ns, m, v_est, braking, released, bias) -> None:  # noqa: ANN001
-        if ws.get("WheelQual_F") or ws.get("WheelQual_R"):
-            wheel = (1 if ws.get("WheelQual_F") else 0) | (2 if ws.get("WheelQual_R") else 0)
-            self.trip(st, "WHEEL_SPEED_QUALITY", now_ns, wheel)
+        bad = [i for i, q in enumerate(self.qual_sigs) if ws.get(q)]
+        if bad:
+            self.trip(st, "WHEEL_SPEED_QUALITY", now_ns, sum(1 << i for i in bad))
         if vm.get("AccelQual"):
             self.trip(st, "ACCEL_QUALITY", now_ns)
         if self.drum_source and vm.get("DrumQual"):  # the speed reference itself says it is bad
@@ -264,23 +277,24 @@ class Supervisor:
         dt = m.dt
         a_g = vm["AccelX"]
         if m.fresh:
+            n = self.n
             if st.wheel_seen:
-                for i in range(2):
+                for i in range(n):
                     if abs(rim[i] - st.wheel_last[i]) / dt > self.max_acc:
-                        self.trip(st, "WHEEL_SPEED_IMPLAUSIBLE", now_ns, i + 1)
-            st.wheel_last = [rim[0], rim[1]]
+                        self.trip(st, "WHEEL_SPEED_IMPLAUSIBLE", now_ns, 1 << i)
+            st.wheel_last = list(rim)
             st.wheel_seen = True
             moving = v_est > self.min_speed
-            steady = moving and not (braking[0] or braking[1]) and abs(a_g) < 0.1
+            steady = moving and not any(braking) and abs(a_g) < 0.1
             a_true = m.accel_mps2 - bias
-            for i in range(2):
+            for i in range(n):
                 # a wheel at slip lam follows the vehicle's speed change times (1 + lam) = rim / v
                 follow = min(1.0, rim[i] / v_est) if v_est > 0.0 else 0.0
                 # a braked wheel's slip varies: the speed change must pass STUCK_SLIP_BAND of the speed
                 band = max(STUCK_SLIP_BAND * v_est, STUCK_SLIP_FLOOR_MPS) if braking[i] else 0.0
                 if self._frozen(st.wheel_frozen[i], omega[i], omega[i] > 0.0 and moving, steady, dt, a_true * follow,
                                 m.pressure_bar, (i,), self._hold_s(omega[i]), speed_scale=self.radii[i], speed_band=band):
-                    self.trip(st, "WHEEL_SPEED_STUCK", now_ns, i + 1)
+                    self.trip(st, "WHEEL_SPEED_STUCK", now_ns, 1 << i)
             # (the accelerometer's noise is the same braking or not: its repeat rule applies
             # throughout; a wheel sensor's noise depends on the speed: its rule only at a steady one)
             # (the brake pressure is no evidence for the accelerometer: on the flat top of a
@@ -288,19 +302,20 @@ class Supervisor:
             if self._frozen(st.accel_frozen, a_g, moving and max(omega) > 0.0, steady, dt, a_true,
                             m.pressure_bar, (), 0.0, speed_scale=0.0, noise_always=True):
                 self.trip(st, "ACCEL_STUCK", now_ns)
-        if not braking[0] and not braking[1]:
+        if not any(braking):
             hi = max(rim)
-            if hi > 3.0 and (hi - min(rim)) > self.spread * hi:
+            lo = min(rim)
+            if hi > 3.0 and (hi - lo) > self.spread * hi:
                 st.mismatch_cycles += 1
                 if st.mismatch_cycles >= 3:
-                    self.trip(st, "WHEEL_MISMATCH", now_ns, 1 if rim[0] < rim[1] else 2)
+                    self.trip(st, "WHEEL_MISMATCH", now_ns, 1 << rim.index(lo))
             else:
                 st.mismatch_cycles = 0
-        for i in range(2):
+        for i in range(self.n):
             if released[i] and v_est > 3.0 and rim[i] < 0.05 * v_est:
                 st.low_wheel_s[i] += dt
                 if st.low_wheel_s[i] > 0.3:
-                    self.trip(st, "WHEEL_SPEED_IMPLAUSIBLE", now_ns, i + 1)
+                    self.trip(st, "WHEEL_SPEED_IMPLAUSIBLE", now_ns, 1 << i)
             else:
                 st.low_wheel_s[i] = 0.0
         if abs(a_g) > self.acc_range:
@@ -322,7 +337,7 @@ class Supervisor:
         steady: bool,
         dt: float,
         a_true: float,
-        pressure: tuple[float, float],
+        pressure: tuple[float, ...],
         wheels: tuple[int, ...],
         hold_s: float,
         *,
@@ -375,7 +390,7 @@ class Supervisor:
         bs = parser.values("BRAKE_STATUS")
         ws = parser.values("WHEEL_SPEEDS")
         pedal_off = bool(bs) and not bs.get("PedalSwitch")
-        standstill = bool(ws) and ws["WheelSpeed_F"] < 0.5 and ws["WheelSpeed_R"] < 0.5
+        standstill = bool(ws) and all(ws[s] < 0.5 for s in self.speed_sigs)
         cond = inputs_ok and pedal_off and (standstill or self.recovery == "auto")
         if not cond:
             st.good_since_ns = None
