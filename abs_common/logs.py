@@ -72,6 +72,16 @@ class LogData:
     series: dict[str, Series] = field(default_factory=dict)
     stats: LogStats = field(default_factory=LogStats)
     origin: float = 0.0
+    contract: Contract | None = None  # the DBC the frames were decoded with
+
+    def series_of(self, signal: str) -> Series | None:
+        """The series of the message that carries ``signal`` on this log's contract (the
+        car's four channels spread some signals over more messages), or None."""
+        if self.contract is None:
+            return None
+        name = self.contract.signal_message(signal)
+        s = self.series.get(name) if name else None
+        return s if s is not None and len(s) else None
 
     def has(self, name: str) -> bool:
         return name in self.series and len(self.series[name]) > 0
@@ -212,6 +222,32 @@ def iter_log(path: str | Path, stats: LogStats | None = None) -> Iterator[can.Me
     return iter(LogSource(path, stats))
 
 
+def guess_contract(path: str | Path, frames: int = 2000) -> Contract:
+    """The shipped contract a log's frames follow: of the shipped DBCs, the one whose
+    wheel-speed frame (the cycle's trigger) the log's first ``frames`` frames carry with its
+    length; the project's default where none is found (its checks then say what is wrong)."""
+    from .dbc import data_dir
+
+    seen: dict[int, int] = {}
+    try:
+        for k, msg in enumerate(iter_log(path, None)):
+            if k >= frames:
+                break
+            if not msg.is_error_frame and not msg.is_extended_id:
+                seen.setdefault(msg.arbitration_id, len(msg.data))
+    except UserError:
+        return load_contract()
+    best = load_contract()
+    for dbc in sorted(data_dir("dbc").glob("*.dbc")):
+        c = load_contract(dbc)
+        ws = c.messages.get("WHEEL_SPEEDS")
+        if ws is not None and seen.get(ws.frame_id) == ws.dlc:
+            best_ws = best.messages.get("WHEEL_SPEEDS")
+            if best_ws is None or seen.get(best_ws.frame_id) != best_ws.dlc:
+                best = c
+    return best
+
+
 def read_log(path: str | Path, contract: Contract | None = None, check_crc: bool = True) -> LogData:
     data = LogData(str(path))
     return read_messages(iter_log(path, data.stats), str(path), contract, check_crc, data)
@@ -228,6 +264,7 @@ def read_messages(
     contract = contract or load_contract()
     e2e = Profile2()
     data = data or LogData(name)
+    data.contract = contract
     st = data.stats
     rows: dict[str, tuple[list[float], list[dict]]] = {}
     last_t = -np.inf

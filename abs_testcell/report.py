@@ -35,7 +35,7 @@ from plant_node.oracle import WINDOW, crossing
 
 from abs_common.logs import LogData
 
-WHEELS = ("front", "rear")
+WHEELS = ("front", "rear")  # the test cell's channels (a car's four come from its DBC)
 SUFFIX = ("_F", "_R")
 LOCK_MIN_SPEED = 2.0
 EST_MIN_SPEED = 2.0
@@ -88,7 +88,9 @@ def _num(x: Any) -> Any:
 
 def compute(data: LogData, contract: Contract | None = None) -> dict[str, Any]:
     """The run's metrics as a JSON-ready dict (None where the log cannot tell)."""
-    contract = contract or load_contract()
+    contract = contract or data.contract or load_contract()
+    if data.contract is None:
+        data.contract = contract
     out: dict[str, Any] = {"log": data.path, "log_stats": dict(vars(data.stats))}
     lockstep = data.has("SIM_TIME")
     out["timing"] = "lock-step (simulation timestamps)" if lockstep else "real time (receive timestamps)"
@@ -160,7 +162,10 @@ def compute(data: LogData, contract: Contract | None = None) -> dict[str, Any]:
                 "fault_samples_excluded": int(np.count_nonzero(m & in_fault)),
             }
             # at the ABS exit: the last status of the stop with a wheel under control
-            act = ((status.get("Active_F") > 0.5) | (status.get("Active_R") > 0.5)) & (status.t >= t_p) & (status.t <= t[k1])
+            act = np.zeros(len(status.t), dtype=bool)
+            for c in contract.channels:
+                act |= status.get(c.sig("Active")) > 0.5
+            act &= (status.t >= t_p) & (status.t <= t[k1])
             if np.any(act):
                 k = int(np.nonzero(act)[0][-1])
                 ee = float(status.get("VehSpeedEst")[k] - vt[k])
@@ -186,23 +191,41 @@ def compute(data: LogData, contract: Contract | None = None) -> dict[str, Any]:
     # ---- latency and deadlines
     out["timing_stats"] = _latency(data, lockstep)
     out["run"]["lost_commands"] = int(tr.get("LostCommands")[-1])
+    if "YawRateTrue" in tr.sig:  # the car: what the brakes did to its heading
+        yaw = tr.get("YawRateTrue")
+        mb = (t >= t_p) & (t <= t[k1])
+        heading = np.concatenate([[0.0], np.cumsum(0.5 * (yaw[1:] + yaw[:-1]) * np.diff(t))])
+        out["vehicle"] = {
+            "peak_yaw_rate_deg_s": _num(float(yaw[mb][np.argmax(np.abs(yaw[mb]))]) if np.any(mb) else None),
+            "heading_change_deg": _num(heading[k1] - heading[k0]),
+        }
     return out
+
+
+def _duty(cmd: Any, sfx: str) -> np.ndarray:
+    """The signed valve duty of a VALVE_CMD series (+ apply, - release), 0..1: the car's
+    Duty_* or the test cell's ApplyDuty_* - ReleaseDuty_*."""
+    if "Duty" + sfx in cmd.sig:
+        return cmd.get("Duty" + sfx) / 100.0
+    return (cmd.get("ApplyDuty" + sfx) - cmd.get("ReleaseDuty" + sfx)) / 100.0
 
 
 def _wheel_metrics(data: LogData, t: np.ndarray, v: np.ndarray, k0: int, k1: int) -> dict[str, Any]:
     """Per-wheel metrics over the truth samples k0..k1 (the braking, or the whole run)."""
-    tr = data["PLANT_TRUTH"]
+    contract = data.contract or load_contract()
     t_p = t[k0]
     status = data.series.get("ABS_STATUS")
     diag = data.series.get("ABS_DIAG")
     cmd = data.series.get("VALVE_CMD")
     brake = data.series.get("BRAKE_STATUS")
     dur = max(t[k1] - t_p, 1e-9)
-    tt = tr.t
-    vv = np.interp(tt, t, v)
-    in_brake = (tt >= t_p) & (tt <= t[k1])
     wheels: dict[str, Any] = {}
-    for i, (wname, sfx) in enumerate(zip(WHEELS, SUFFIX)):
+    for ch in contract.channels:
+        wname, sfx = ch.name, ch.suffix
+        tr = data.series_of("SlipTrue" + sfx) or data["PLANT_TRUTH"]
+        tt = tr.t
+        vv = np.interp(tt, t, v)
+        in_brake = (tt >= t_p) & (tt <= t[k1])
         w: dict[str, Any] = {}
         slip = tr.get("SlipTrue" + sfx)
         # locks
@@ -235,7 +258,8 @@ def _wheel_metrics(data: LogData, t: np.ndarray, v: np.ndarray, k0: int, k1: int
         if cmd is not None and len(cmd):
             mc = (cmd.t >= t_p) & (cmd.t <= t[k1])
             mode = cmd.get("Mode" + sfx)
-            u = np.where(mode > 0.5, (cmd.get("ApplyDuty" + sfx) - cmd.get("ReleaseDuty" + sfx)) / 100.0, 1.0)
+            du = _duty(cmd, sfx)
+            u = np.where(mode > 0.5, du, 1.0)
             w["duty_tv_per_s"] = _num(np.sum(np.abs(np.diff(u[mc]))) / dur) if np.sum(mc) > 1 else None
             # the law as a relay: the share of active commands at full apply or full release,
             # from 0.3 s after control started (a speed probe's full release is the estimator's)
@@ -244,11 +268,12 @@ def _wheel_metrics(data: LogData, t: np.ndarray, v: np.ndarray, k0: int, k1: int
                 on &= _hold(status.t, status.get("Active" + sfx), cmd.t) > 0.5
             if w.get("control_start_s") is not None:
                 on &= cmd.t >= t_p + w["control_start_s"] + 0.3
-            full_apply = cmd.get("ApplyDuty" + sfx) >= 99.9
+            signed = "Duty" + sfx in cmd.sig
+            full_apply = du >= 0.999 if signed else cmd.get("ApplyDuty" + sfx) >= 99.9
             if brake is not None and len(brake):  # at the pedal's own pressure the open inlet is base braking, not a relay
                 gap = _hold(brake.t, brake.get("MasterCylPressure") - brake.get("CaliperPressure" + sfx), cmd.t, 1e9)
                 full_apply &= gap > PEDAL_GAP_BAR
-            sat = full_apply | (cmd.get("ReleaseDuty" + sfx) >= 99.9)
+            sat = full_apply | ((du <= -0.999) if signed else (cmd.get("ReleaseDuty" + sfx) >= 99.9))
             w["duty_saturated_share"] = _num(np.count_nonzero(on & sat) / np.count_nonzero(on)) if np.any(on) else None
         if brake is not None and len(brake):
             mb = (brake.t >= t_p) & (brake.t <= t[k1])
@@ -367,15 +392,19 @@ def table(metrics: dict[str, Any]) -> str:
 
 
 def plot(data: LogData, path: str | Path, title: str = "") -> None:
-    """The panels of the paper's Figs. 5-7: speeds, slip and target, pressure, valve duty."""
+    """The panels of the paper's Figs. 5-8: speeds, slip and target, pressure, valve duty
+    (and for a car, whose log carries it, the yaw rate)."""
     import matplotlib
 
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    tr = tw = data["PLANT_TRUTH"]
+    contract = data.contract or load_contract()
+    chans = contract.channels
+    car = len(chans) > 2
+    tr = data["PLANT_TRUTH"]
     phase = tr.get("Phase")
-    b = np.nonzero(phase == load_contract().choices("PLANT_TRUTH", "Phase")["BRAKING"])[0]
+    b = np.nonzero(phase == contract.choices("PLANT_TRUTH", "Phase")["BRAKING"])[0]
     t_ref = tr.t[b[0]] if len(b) else tr.t[0]
     stop = np.nonzero((np.arange(len(tr.t)) > (b[0] if len(b) else 0)) & (tr.get("VehSpeedTrue") <= 0))[0]
     t_end = tr.t[stop[0]] + 0.3 if len(stop) else tr.t[-1]
@@ -384,43 +413,52 @@ def plot(data: LogData, path: str | Path, title: str = "") -> None:
     def rel(ts: np.ndarray) -> np.ndarray:
         return ts - t_ref
 
-    fig, ax = plt.subplots(4, 1, figsize=(9, 10), sharex=True)
+    yaw = car and "YawRateTrue" in tr.sig
+    n_ax = 5 if yaw else 4
+    fig, ax = plt.subplots(n_ax, 1, figsize=(9, 12 if yaw else 10), sharex=True)
     v = tr.get("VehSpeedTrue")
-    ax[0].plot(rel(tr.t), v, "k", lw=1.5, label="drum (vehicle)")
-    vv = np.interp(tw.t, tr.t, v)
-    colors = ("tab:blue", "tab:red")
-    for i, sfx in enumerate(SUFFIX):
-        ax[0].plot(rel(tw.t), vv * (1 + tw.get("SlipTrue" + sfx)), color=colors[i], lw=1, label=f"{WHEELS[i]} wheel")
+    ax[0].plot(rel(tr.t), v, "k", lw=1.5, label="vehicle" if car else "drum (vehicle)")
+    colors = ("tab:blue", "tab:red", "tab:green", "tab:orange") if car else ("tab:blue", "tab:red")
+    label = {c.index: c.name.replace("_", " ") for c in chans}
+    for c in chans:
+        tw = data.series_of("SlipTrue" + c.suffix) or tr
+        vv = np.interp(tw.t, tr.t, v)
+        ax[0].plot(rel(tw.t), vv * (1 + tw.get("SlipTrue" + c.suffix)), color=colors[c.index], lw=1, label=label[c.index] + ("" if car else " wheel"))
     if data.has("ABS_STATUS"):
         st = data["ABS_STATUS"]
         ax[0].plot(rel(st.t), st.get("VehSpeedEst"), "k--", lw=0.8, label="estimate")
     ax[0].set_ylabel("speed [m/s]")
     ax[0].legend(loc="upper right", fontsize=8)
-    for i, sfx in enumerate(SUFFIX):
-        ax[1].plot(rel(tw.t), tw.get("SlipTrue" + sfx), color=colors[i], lw=1, label=f"{WHEELS[i]} slip")
+    for c in chans:
+        tw = data.series_of("SlipTrue" + c.suffix) or tr
+        ax[1].plot(rel(tw.t), tw.get("SlipTrue" + c.suffix), color=colors[c.index], lw=1, label=label[c.index] if car else f"{label[c.index]} slip")
         if data.has("ABS_DIAG"):
             d = data["ABS_DIAG"]
-            ax[1].step(rel(d.t), d.get("TargetSlip" + sfx), where="post", color=colors[i], ls="--", lw=0.8, label=f"{WHEELS[i]} target")
-    ax[1].set_ylabel("slip (braking < 0)")
+            ax[1].step(rel(d.t), d.get("TargetSlip" + c.suffix), where="post", color=colors[c.index], ls="--", lw=0.8,
+                       label=None if car else f"{label[c.index]} target")
+    ax[1].set_ylabel("slip (braking < 0)" + ("\n(dashed: target)" if car else ""))
     ax[1].set_ylim(-1.05, 0.3)
     ax[1].legend(loc="lower right", fontsize=8)
     if data.has("BRAKE_STATUS"):
         bs = data["BRAKE_STATUS"]
         ax[2].plot(rel(bs.t), bs.get("MasterCylPressure"), "k", lw=0.8, label="master")
-        for i, sfx in enumerate(SUFFIX):
-            ax[2].plot(rel(bs.t), bs.get("CaliperPressure" + sfx), color=colors[i], lw=1, label=f"{WHEELS[i]} caliper")
+        for c in chans:
+            ax[2].plot(rel(bs.t), bs.get("CaliperPressure" + c.suffix), color=colors[c.index], lw=1, label=f"{label[c.index]} caliper")
     ax[2].set_ylabel("pressure [bar]")
     ax[2].legend(loc="upper right", fontsize=8)
     if data.has("VALVE_CMD"):
-        c = data["VALVE_CMD"]
-        for i, sfx in enumerate(SUFFIX):
-            u = np.where(c.get("Mode" + sfx) > 0.5, (c.get("ApplyDuty" + sfx) - c.get("ReleaseDuty" + sfx)) / 100.0, np.nan)
-            ax[3].step(rel(c.t), u, where="post", color=colors[i], lw=0.8, label=f"{WHEELS[i]} (passive: gap)")
+        cm = data["VALVE_CMD"]
+        for c in chans:
+            u = np.where(cm.get("Mode" + c.suffix) > 0.5, _duty(cm, c.suffix), np.nan)
+            ax[3].step(rel(cm.t), u, where="post", color=colors[c.index], lw=0.8, label=f"{label[c.index]} (passive: gap)")
     ax[3].set_ylabel("valve duty\n(+apply / -release)")
     ax[3].set_ylim(-1.1, 1.1)
-    ax[3].set_xlabel("time from pedal application [s]")
     ax[3].legend(loc="upper right", fontsize=8)
-    ax[3].set_xlim(t_beg - t_ref, t_end - t_ref)
+    if yaw:
+        ax[4].plot(rel(tr.t), tr.get("YawRateTrue"), "k", lw=1)
+        ax[4].set_ylabel("yaw rate [deg/s]\n(+ left)")
+    ax[-1].set_xlabel("time from pedal application [s]")
+    ax[-1].set_xlim(t_beg - t_ref, t_end - t_ref)
     for a in ax:
         a.grid(True, alpha=0.3)
     if title:
