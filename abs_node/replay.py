@@ -30,7 +30,7 @@ from .config import AbsConfig
 from .loop import Watchdog
 from .node import AbsNode
 
-SUFFIX = ("_F", "_R")
+SUFFIX = ("_F", "_R")  # the test cell's wheels (a contract's own: Contract.channels)
 
 
 # ------------------------------------------------------------------ signal maps
@@ -133,10 +133,10 @@ class Pair:
     t: float
     logged: bytes
     recomputed: bytes
-    logged_u: tuple[float, float]
-    recomputed_u: tuple[float, float]
-    logged_mode: tuple[int, int]
-    recomputed_mode: tuple[int, int]
+    logged_u: tuple[float, ...]
+    recomputed_u: tuple[float, ...]
+    logged_mode: tuple[int, ...]
+    recomputed_mode: tuple[int, ...]
 
 
 @dataclass
@@ -186,8 +186,12 @@ class ReplayResult:
         }
 
 
-def _signed(sig: dict[str, float], i: int) -> float:
-    return sig["ApplyDuty" + SUFFIX[i]] - sig["ReleaseDuty" + SUFFIX[i]]
+def _signed(sig: dict[str, float], sfx: str) -> float:
+    """A wheel's signed valve duty in % (+ apply, - release) from a decoded VALVE_CMD: the
+    test cell's apply and release duties, or the car's one signed duty."""
+    if "Duty" + sfx in sig:
+        return sig["Duty" + sfx]
+    return sig["ApplyDuty" + sfx] - sig["ReleaseDuty" + sfx]
 
 
 def replay(
@@ -220,6 +224,7 @@ def replay(
     res = ReplayResult(clock=clock)
     cmd = contract.message("VALVE_CMD")
     cmd_codec = Codec(cmd.cantools_message)
+    sfxs = tuple(c.suffix for c in contract.channels)
     trig_id = contract.message(cfg.trigger).frame_id
     known = set(contract.by_id)
     rx_ids = {st.spec.frame_id for st in node.parser.states.values()}
@@ -257,10 +262,10 @@ def replay(
                     t=t,
                     logged=data,
                     recomputed=bytes(rf.data),
-                    logged_u=(_signed(ls, 0), _signed(ls, 1)),
-                    recomputed_u=(_signed(rs, 0), _signed(rs, 1)),
-                    logged_mode=(int(ls["Mode_F"]), int(ls["Mode_R"])),
-                    recomputed_mode=(int(rs["Mode_F"]), int(rs["Mode_R"])),
+                    logged_u=tuple(_signed(ls, x) for x in sfxs),
+                    recomputed_u=tuple(_signed(rs, x) for x in sfxs),
+                    logged_mode=tuple(int(ls["Mode" + x]) for x in sfxs),
+                    recomputed_mode=tuple(int(rs["Mode" + x]) for x in sfxs),
                 )
             )
 

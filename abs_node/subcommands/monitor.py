@@ -34,19 +34,19 @@ def _fmt(c, p: Parser, rate: dict[str, float]) -> list[str]:  # noqa: ANN001
             f"state {name('ABS_STATUS', 'State', st['State']):<8} fault {name('ABS_STATUS', 'FaultCode', st['FaultCode']):<24}"
             f" speed {st['VehSpeedEst']:7.3f} m/s"
         )
-    for i, w in enumerate(("front", "rear")):
-        sfx = ("_F", "_R")[i]
-        slip = f"{st['Slip' + sfx]:+.3f}" if st else "   -  "
+    sl = p.values("ABS_SLIP") if "ABS_SLIP" in c.messages else st  # the car's slips have a frame of their own
+    for ch in c.channels:
+        sfx = ch.suffix
+        slip = f"{sl['Slip' + sfx]:+.3f}" if sl else "   -  "
         tgt = f"{dg['TargetSlip' + sfx]:+.3f}" if dg else "   -  "
         act = ("ACTIVE" if st.get("Active" + sfx) else "-") if st else "-"
-        duty = (
-            f"{cmd['ApplyDuty' + sfx] - cmd['ReleaseDuty' + sfx]:+6.1f} %" if cmd and cmd.get("Mode" + sfx) else "passive"
-        ) if cmd else "-"
-        lines.append(f"  {w:<5} {act:<6} slip {slip} target {tgt} valve {duty}")
+        u = (cmd["Duty" + sfx] if "Duty" + sfx in cmd else cmd["ApplyDuty" + sfx] - cmd["ReleaseDuty" + sfx]) if cmd else 0.0
+        duty = (f"{u:+6.1f} %" if cmd.get("Mode" + sfx) else "passive") if cmd else "-"
+        lines.append(f"  {ch.name:<5} {act:<6} slip {slip} target {tgt} valve {duty}")
     if dg:
         lines.append(
-            f"  bus {name('ABS_DIAG', 'BusState', dg.get('BusState', 0)):<13} estimate confidence {dg['EstConfidence']:3.0f} %"
-            f"  law {name('ABS_DIAG', 'ControllerType', dg['ControllerType'])}  rejected frames {dg['RejectedFrames']:.0f}"
+            f"  bus {name('ABS_DIAG', 'BusState', dg.get('BusState', 0)):<13} estimate confidence {dg.get('EstConfidence', st.get('EstConfidence', 0)):3.0f} %"
+            f"  law {name('ABS_DIAG', 'ControllerType', dg['ControllerType'])}  rejected frames {dg.get('RejectedFrames', st.get('RejectedFrames', 0)):.0f}"
         )
     if tm:
         lines.append(
@@ -62,7 +62,7 @@ def _do(args: argparse.Namespace) -> int:
     if args.duration is not None and not args.duration > 0:
         raise UserError(f"--duration {args.duration:g}: expected a time > 0 s")
     c = load_contract()
-    par = Parser(c, WATCH, timeout_cycles=20)
+    par = Parser(c, WATCH + (("ABS_SLIP",) if "ABS_SLIP" in c.messages else ()), timeout_cycles=20)
     stop = stop_on_signals()
     bus, why = open_bus(spec_from_args(args), default_bitrate=c.bitrate)
     tty = sys.stdout.isatty() and not args.once
