@@ -367,10 +367,11 @@ def table(metrics: dict[str, Any]) -> str:
     lines.append(f"stopping distance   {f(r.get('stopping_distance_m'), '{:.2f} m')}   time {f(r.get('stopping_time_s'), '{:.2f} s')}   from {f(r.get('initial_speed_mps'), '{:.2f} m/s')}")
     lines.append(f"ideal (oracle)      {f(r.get('ideal_stopping_distance_m'), '{:.2f} m')}   efficiency full stop {f(r.get('efficiency_full'))}")
     lines.append(f"0.8-0.1 v0 window   {f(r.get('window_distance_m'), '{:.2f} m')}   ideal {f(r.get('ideal_window_distance_m'), '{:.2f} m')}   efficiency {f(r.get('efficiency'))}")
-    lines.append(f"{'wheel':<8}{'slip rms err':>13}{'locks':>7}{'duty TV/s':>11}{'p TV bar/s':>12}")
+    nw = max([8] + [len(n) + 1 for n in metrics.get("wheels", {})])
+    lines.append(f"{'wheel':<{nw}}{'slip rms err':>13}{'locks':>7}{'duty TV/s':>11}{'p TV bar/s':>12}")
     for name, w in metrics.get("wheels", {}).items():
         lines.append(
-            f"{name:<8}{f(w.get('slip_rms_error'), '{:.4f}'):>13}{w.get('lock_events', '-'):>7}"
+            f"{name:<{nw}}{f(w.get('slip_rms_error'), '{:.4f}'):>13}{w.get('lock_events', '-'):>7}"
             f"{f(w.get('duty_tv_per_s'), '{:.1f}'):>11}{f(w.get('pressure_tv_bar_per_s'), '{:.0f}'):>12}"
         )
     se = metrics.get("speed_estimate")
@@ -388,6 +389,9 @@ def table(metrics: dict[str, Any]) -> str:
         lines.append(f"degraded            {d['episodes']} episode(s), {d['cycles']} cycles passive ({', '.join(d['codes'])})")
     if "fault" in metrics:
         lines.append(f"fault               {metrics['fault']['code']} at {metrics['fault']['time_s']:.3f} s")
+    veh = metrics.get("vehicle")
+    if veh and veh.get("peak_yaw_rate_deg_s") is not None:
+        lines.append(f"yaw                 peak rate {veh['peak_yaw_rate_deg_s']:+.2f} deg/s, heading change {veh['heading_change_deg']:+.2f} deg (+ left)")
     return "\n".join(lines)
 
 
