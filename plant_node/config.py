@@ -2,6 +2,7 @@
 
 from __future__ import annotations
 
+import dataclasses
 from dataclasses import dataclass
 from pathlib import Path
 from typing import Any, Literal
@@ -15,6 +16,7 @@ from abs_common.netcfg import BusConfig, RealtimeConfig, SecurityConfig, WireCon
 from .tyre import PRESETS, Surface, peak_surface
 
 MPH = 0.44704  # m/s
+VEHICLE_DBC = "dbc/abs_vehicle.dbc"  # the four-wheel contract (a shipped_path)
 
 
 @dataclass(frozen=True)
@@ -46,6 +48,48 @@ def resolve_surface(ref: SurfaceRef) -> Surface:
         return PRESETS[ref]
     except KeyError:
         raise ValueError(f"unknown surface {ref!r} (presets: {', '.join(PRESETS)})") from None
+
+
+def car_wheel_surfaces(named: dict[str, SurfaceRef | None], where: str) -> dict[str, SurfaceRef]:
+    """A car's wheels named by ``named`` (keys of ``CAR_WHEEL_KEYS``) and their surfaces: a
+    single wheel's key wins over its axle's and its side's; an axle and a side that name the
+    same wheel must agree (else a ValueError)."""
+    out: dict[str, SurfaceRef] = {}
+    by: dict[str, str] = {}
+    for key in ("front", "rear", "left", "right"):
+        ref = named.get(key)
+        if ref is None:
+            continue
+        for w in CAR_WHEEL_KEYS[key]:
+            if w in out and out[w] != ref and named.get(w) is None:
+                raise ValueError(f"{where}{w} is named twice with two surfaces ({by[w]} and {key}); name it on its own")
+            out[w], by[w] = ref, key
+    for w in VEHICLE_WHEELS:
+        if named.get(w) is not None:
+            out[w] = named[w]  # type: ignore[assignment]
+    return out
+
+
+def check_plant_scenario(plant: "PlantConfig", scenario: "Scenario", where: str = "scenario") -> None:
+    """What a scenario names must fit the plant it runs on (ConfigError, one line): a test
+    cell's wheels are front and rear; a car has four, and no drum, lift or repeated stops."""
+    if plant.kind == "testcell":
+        for k in scenario.surfaces:
+            if k not in ("front", "rear"):
+                raise ConfigError(f"{where}: surfaces.{k}: the test cell has a front and a rear wheel (front, rear); {k} names a car's wheel")
+        for i, ch in enumerate(scenario.surface_changes):
+            for k, v in ch.named().items():
+                if v is not None and k not in ("front", "rear"):
+                    raise ConfigError(f"{where}: surface_changes[{i}].{k}: the test cell has a front and a rear wheel (front, rear)")
+        for kind, items in (("drive", scenario.drive), ("faults", scenario.faults)):
+            for i, d in enumerate(items):
+                if d.wheel not in ("front", "rear"):
+                    raise ConfigError(f"{where}: {kind}[{i}].wheel: the test cell has a front and a rear wheel (front, rear), got {d.wheel!r}")
+        return
+    if scenario.lift:
+        raise ConfigError(f"{where}: lift: the car's wheels stay on the road (lift is for the test cell)")
+    if scenario.pedal.repeat_s is not None:
+        raise ConfigError(f"{where}: pedal.repeat_s: repeated stops need the test cell's dynamometer (not on the car)")
 
 
 @dataclass(frozen=True)
@@ -138,6 +182,124 @@ class PlantRealtimeConfig(RealtimeConfig):
     priority: int = field(40, ge=1, le=99, doc="SCHED_FIFO priority")
 
 
+VEHICLE_WHEELS = ("front_left", "front_right", "rear_left", "rear_right")
+# scenario keys that name wheels of the car: each wheel, both wheels of an axle, of a side
+CAR_WHEEL_KEYS = {
+    "front_left": ("front_left",),
+    "front_right": ("front_right",),
+    "rear_left": ("rear_left",),
+    "rear_right": ("rear_right",),
+    "front": ("front_left", "front_right"),
+    "rear": ("rear_left", "rear_right"),
+    "left": ("front_left", "rear_left"),
+    "right": ("front_right", "rear_right"),
+}
+WheelName = Literal["front", "rear", "front_left", "front_right", "rear_left", "rear_right", "left", "right"]
+
+
+@dataclass(frozen=True)
+class VehicleWheelConfig:
+    """One of the car's wheels (its normal load comes from the body: static share and pitch)."""
+
+    radius_m: float = field(0.30, gt=0.05, le=1.0, doc="rolling radius Rw")
+    inertia_kgm2: float = field(0.714, gt=0, le=20, doc="wheel inertia Jw (with the half shaft and the disc)")
+    viscous_nms: float = field(0.05, ge=0, doc="viscous friction (bearings, pad drag), N m per rad/s")
+    brake_gain_nm_per_bar: float = field(12.0, gt=0, le=200, doc="brake torque per caliper pressure")
+    cornering_stiffness_n_per_rad: float = field(60000.0, gt=0, le=1e6, doc="lateral force per slip angle of this tyre, free rolling")
+    surface: SurfaceRef = field("wet_concrete", doc="preset name or {model, params}")
+
+    def __post_init__(self) -> None:
+        try:
+            resolve_surface(self.surface)
+        except ValueError as exc:
+            raise ValueError(f"surface: {exc}") from None
+
+
+@dataclass(frozen=True)
+class VehicleWheelOverride:
+    """Per-wheel changes to the axle's wheel (any key of the axle's wheel; unset: the axle's)."""
+
+    radius_m: float | None = field(None, gt=0.05, le=1.0)
+    inertia_kgm2: float | None = field(None, gt=0, le=20)
+    viscous_nms: float | None = field(None, ge=0)
+    brake_gain_nm_per_bar: float | None = field(None, gt=0, le=200)
+    cornering_stiffness_n_per_rad: float | None = field(None, gt=0, le=1e6)
+    surface: SurfaceRef | None = None
+
+    def __post_init__(self) -> None:
+        if self.surface is not None:
+            try:
+                resolve_surface(self.surface)
+            except ValueError as exc:
+                raise ValueError(f"surface: {exc}") from None
+
+
+@dataclass(frozen=True)
+class ProportioningConfig:
+    """The rear proportioning valve: rear supply = master pressure up to the knee, then
+    knee + slope * (master - knee)."""
+
+    knee_bar: float = field(40.0, ge=0, le=400, doc="master pressure above which the rear pressure rises at the reduced slope")
+    slope: float = field(0.4, ge=0, le=1, doc="rear pressure rise per master pressure rise above the knee")
+
+    def rear_bar(self, master_bar: float) -> float:
+        return master_bar if master_bar <= self.knee_bar else self.knee_bar + self.slope * (master_bar - self.knee_bar)
+
+
+@dataclass(frozen=True)
+class VehicleConfig:
+    """The four-wheel car (kind: vehicle), after the paper's Fig. 8 Buick C-car: body,
+    pitch load transfer, yaw, proportioning and four wheels with the test cell's brakes."""
+
+    mass_kg: float = field(1500.0, gt=100, le=10000, doc="vehicle mass (with the wheels)")
+    wheelbase_m: float = field(2.8, gt=0.5, le=10)
+    cg_height_m: float = field(0.55, ge=0, le=3, doc="centre of gravity above the road (pitch load transfer)")
+    front_static_share: float = field(0.6, gt=0.05, lt=0.95, doc="share of the static weight on the front axle")
+    track_m: float = field(1.5, gt=0.3, le=3, doc="distance between the left and the right wheels")
+    yaw_inertia_kgm2: float = field(2500.0, gt=10, le=1e5)
+    yaw_model: bool = field(True, doc="lateral velocity and yaw rate (linear single-track, steering straight); false: straight-line only")
+    yaw_min_speed_mps: float = field(3.0, ge=0.5, le=20, doc="below this speed the lateral states are frozen (scaled down with the speed to the stop)")
+    rolling_resistance: float = field(0.0, ge=0, le=0.1, doc="rolling-resistance coefficient (force = coefficient * m g while moving)")
+    drag_quadratic_n_per_mps2: float = field(0.4, ge=0, le=10, doc="aerodynamic drag, N per (m/s)^2 (0.5 rho Cd A)")
+    hold_speed_until_pedal: bool = field(True, doc="the engine holds the initial speed until the pedal is applied")
+    proportioning: ProportioningConfig = field(default_factory=ProportioningConfig)
+    front: VehicleWheelConfig = field(default_factory=VehicleWheelConfig)
+    rear: VehicleWheelConfig = field(
+        default_factory=lambda: VehicleWheelConfig(brake_gain_nm_per_bar=8.0, cornering_stiffness_n_per_rad=55000.0)
+    )
+    front_left: VehicleWheelOverride = field(default_factory=VehicleWheelOverride)
+    front_right: VehicleWheelOverride = field(default_factory=VehicleWheelOverride)
+    rear_left: VehicleWheelOverride = field(default_factory=VehicleWheelOverride)
+    rear_right: VehicleWheelOverride = field(default_factory=VehicleWheelOverride)
+
+    def wheel(self, name: str) -> VehicleWheelConfig:
+        """The wheel ``name`` (front_left ...): its axle's wheel with its own overrides."""
+        base = self.front if name.startswith("front") else self.rear
+        over = getattr(self, name)
+        changes = {f: getattr(over, f) for f in ("radius_m", "inertia_kgm2", "viscous_nms", "brake_gain_nm_per_bar",
+                                                  "cornering_stiffness_n_per_rad", "surface") if getattr(over, f) is not None}
+        return dataclasses.replace(base, **changes) if changes else base
+
+    @property
+    def weight_n(self) -> float:
+        return self.mass_kg * 9.80665
+
+    @property
+    def cg_to_front_m(self) -> float:
+        """Distance from the centre of gravity to the front axle (lf)."""
+        return (1.0 - self.front_static_share) * self.wheelbase_m
+
+    @property
+    def cg_to_rear_m(self) -> float:
+        return self.front_static_share * self.wheelbase_m
+
+    def axle_loads_n(self, accel_mps2: float = 0.0) -> tuple[float, float]:
+        """(front, rear) axle normal loads at a longitudinal acceleration (negative
+        braking): static shares plus the pitch transfer m a h / L (quasi-static)."""
+        w, t = self.weight_n, self.mass_kg * accel_mps2 * self.cg_height_m / self.wheelbase_m
+        return self.front_static_share * w - t, (1.0 - self.front_static_share) * w + t
+
+
 @dataclass(frozen=True)
 class PlantConfig:
     drum: DrumConfig = field(default_factory=DrumConfig)
@@ -153,8 +315,14 @@ class PlantConfig:
     security: SecurityConfig = field(default_factory=SecurityConfig)
     timing: TimingConfig = field(default_factory=TimingConfig)
     realtime: PlantRealtimeConfig = field(default_factory=PlantRealtimeConfig)
-    dbc: str | None = field(None, doc="DBC path; default: the project's dbc/abs_testcell.dbc")
+    dbc: str | None = field(None, doc="DBC path; default: the project's dbc/abs_testcell.dbc (a vehicle: dbc/abs_vehicle.dbc)")
     description: str = field("", doc="what this plant is (a member of the family)")
+    kind: Literal["testcell", "vehicle"] = field("testcell", doc="testcell: the drum test cell with a front and a rear wheel (drum:, front:, rear:); vehicle: the four-wheel car on the road (vehicle:)")
+    vehicle: VehicleConfig = field(default_factory=VehicleConfig, doc="the car, for kind: vehicle")
+
+    def __post_init__(self) -> None:
+        if self.kind == "vehicle" and self.dbc is None:
+            object.__setattr__(self, "dbc", VEHICLE_DBC)
 
     @property
     def mass_kg(self) -> float:
@@ -197,15 +365,25 @@ class SurfaceChange:
     at_m: float | None = field(None, ge=0, doc="or: drum distance of the change")
     front: SurfaceRef | None = None
     rear: SurfaceRef | None = None
+    front_left: SurfaceRef | None = field(None, doc="a car's wheels: each, both of a side (left, right), both of an axle (front, rear)")
+    front_right: SurfaceRef | None = None
+    rear_left: SurfaceRef | None = None
+    rear_right: SurfaceRef | None = None
+    left: SurfaceRef | None = None
+    right: SurfaceRef | None = None
 
     def __post_init__(self) -> None:
         if (self.at_s is None) == (self.at_m is None):
             raise ValueError("give exactly one of at_s and at_m")
-        if self.front is None and self.rear is None:
+        if all(v is None for v in self.named().values()):
             raise ValueError("name a new surface for front, rear or both")
-        for ref in (self.front, self.rear):
+        for ref in self.named().values():
             if ref is not None:
                 resolve_surface(ref)
+        car_wheel_surfaces(self.named(), "")  # a wheel named twice with two surfaces
+
+    def named(self) -> dict[str, SurfaceRef | None]:
+        return {k: getattr(self, k) for k in CAR_WHEEL_KEYS}
 
 
 @dataclass(frozen=True)
@@ -226,7 +404,7 @@ class Lift:
 
 @dataclass(frozen=True)
 class DriveTorque:
-    wheel: Literal["front", "rear"]
+    wheel: WheelName = field(doc="front, rear; a car: also front_left ... rear_right, left, right (each wheel named gets the torque)")
     torque_nm: float = field(ge=-5000, le=5000)
     at_s: float = field(0.0, ge=0)
     ramp_s: float = field(0.05, ge=0)
@@ -256,7 +434,7 @@ class FaultConfig:
     kind: Literal[FAULT_KINDS]  # one of FAULT_KINDS
     at_s: float = field(ge=0)
     duration_s: float | None = field(None, gt=0, doc="default: until the end of the run")
-    wheel: Literal["front", "rear"] = "front"
+    wheel: WheelName = field("front", doc="front, rear; a car: also front_left ... rear_right, left, right; front and rear are both wheels of the axle")
     message: str = field("WHEEL_SPEEDS", doc="frame the wire faults apply to ('sensors' = all sensor frames)")
     value: float = field(0.0, doc="spike size in rad/s, bias jump in g")
     conditions: tuple[str, ...] = field((), doc="bus_error: the error frame's conditions, canerrsim's names (BusOff, Restarted, TxPassive...)")
@@ -292,9 +470,10 @@ class Scenario:
 
     def __post_init__(self) -> None:
         for k, v in self.surfaces.items():
-            if k not in ("front", "rear"):
-                raise ValueError(f"surfaces: unknown wheel {k!r} (front, rear)")
+            if k not in CAR_WHEEL_KEYS:
+                raise ValueError(f"surfaces: unknown wheel {k!r} (front, rear; a car also: front_left, front_right, rear_left, rear_right, left, right)")
             resolve_surface(v)
+        car_wheel_surfaces(dict(self.surfaces), "surfaces: ")
 
 
 def default_plant_path() -> Path:

@@ -1,6 +1,7 @@
 """The emulator's node, without I/O: frames out, valve commands in.
 
-``PlantNode`` owns a test cell, its sensors and its oracle, builds each cycle's frames
+``PlantNode`` owns a test cell (or, for a plant of ``kind: vehicle``, the four-wheel
+car of ``vehicle.py``), its sensors and its oracle, builds each cycle's frames
 (``plantcan``: the schedule from the DBC, the scenario's wire faults) and checks and
 applies received valve commands (E2E, and with authentication the VALVE_CMD_AUTH that
 must follow each command). The two timing modes' loops are in ``loop.py``.
@@ -49,12 +50,30 @@ class PlantNode:
         self.scenario = scenario
         self.lockstep = lockstep
         self.contract = contract or load_contract(plant.dbc)
-        require_contract(self.contract)
+        require_contract(self.contract, plant.kind)
         self.e2e = Profile2(plant.wire.e2e_backend)
-        self.cell = TestCell(plant, scenario)
-        self.oracle = OracleTracker(plant, scenario, steps_per_call=400)
-        self.encoder = Encoder(self.contract, TX, self.e2e)
-        self.frames = PlantFrames(self.contract, self.cell, Sensors(self.cell), self.oracle, self.encoder, lockstep)
+        if plant.kind == "vehicle":  # the four-wheel car (vehicle*.py)
+            from . import vehicle_core
+            from .vehicle import VehicleCell
+            from .vehicle import command as vehicle_command
+            from .vehicle_frames import TX as VTX
+            from .vehicle_frames import VehicleFrames
+            from .vehicle_oracle import VehicleOracleTracker
+            from .vehicle_sensors import VehicleSensors
+
+            self.cell = VehicleCell(plant, scenario)
+            self.oracle = VehicleOracleTracker(plant, scenario, steps_per_call=400)
+            self.encoder = Encoder(self.contract, VTX, self.e2e)
+            self.frames = VehicleFrames(self.contract, self.cell, VehicleSensors(self.cell), self.oracle, self.encoder, lockstep)
+            self._command = vehicle_command
+            warm_up = vehicle_core.warm_up
+        else:  # the drum test cell
+            self.cell = TestCell(plant, scenario)
+            self.oracle = OracleTracker(plant, scenario, steps_per_call=400)
+            self.encoder = Encoder(self.contract, TX, self.e2e)
+            self.frames = PlantFrames(self.contract, self.cell, Sensors(self.cell), self.oracle, self.encoder, lockstep)
+            self._command = command
+            warm_up = core.warm_up
         w = plant.wire
         cyc = {"VALVE_CMD": self.contract.message("VALVE_CMD").effective_cycle_ms(scenario.period_ms)}
         self.auth = None
@@ -77,7 +96,7 @@ class PlantNode:
         )
         self.cmd_id = self.contract.message("VALVE_CMD").frame_id
         self.stats = PlantStats()
-        core.warm_up()
+        warm_up()
 
     @property
     def period_s(self) -> float:
@@ -109,7 +128,7 @@ class PlantNode:
             return False
         self.stats.commands += 1
         self.answered = True
-        self.cell.set_command(command(self.parser.values("VALVE_CMD")))
+        self.cell.set_command(self._command(self.parser.values("VALVE_CMD")))
         return True
 
     def _count(self, key: str) -> None:
@@ -129,7 +148,7 @@ class PlantNode:
             self._count("authentication_failures")
             return False
         self.stats.commands += 1
-        self.cell.set_command(command(pending[1]))
+        self.cell.set_command(self._command(pending[1]))
         return True
 
     def close_cycle(self) -> None:

@@ -43,10 +43,18 @@ READS = {
 }
 
 
-def require_contract(contract: Contract) -> None:
-    """A one-line error unless ``contract`` (a DBC) holds what the plant sends and reads."""
+def require_contract(contract: Contract, kind: str | None = None) -> None:
+    """A one-line error unless ``contract`` (a DBC) holds what the plant sends and reads:
+    the test cell's, or with the four-wheel signals the car's (``vehicle_frames``); with
+    ``kind`` (a plant config's) also unless the DBC is that plant's."""
     from .cell import PHASES
+    from .vehicle_frames import check_pairing, is_four_wheel, require_vehicle_contract
 
+    if kind is not None:
+        check_pairing(kind, contract)
+    if is_four_wheel(contract):
+        require_vehicle_contract(contract)
+        return
     contract.require("plant-node", READS, WRITES, {("PLANT_TRUTH", "Phase"): tuple(PHASES)})
 
 

@@ -117,6 +117,9 @@ PRESETS: dict[str, Surface] = {
         Surface("wet_cobblestones", "burckhardt", (0.4004, 33.708, 0.1204, 0.0)),
         Surface("snow", "burckhardt", (0.1946, 94.129, 0.0646, 0.0)),
         Surface("ice", "burckhardt", (0.05, 306.39, 0.0, 0.0)),
+        # The paper's Fig. 8 road (the car's stop from 35 mph): wet concrete, peak mu 0.50 at
+        # slip 0.10, 0.34 locked (a peak curve: D sin(C atan(B s)), C = PEAK_C, B = tan(pi/(2C))/0.1)
+        Surface("wet_concrete", "magic_formula", (14.966, 1.6, 0.5, 0.0)),
         # Magic-formula road set (B, C, D, E) in common use
         Surface("mf_dry_tarmac", "magic_formula", (10.0, 1.9, 1.0, 0.97)),
         Surface("mf_wet_tarmac", "magic_formula", (12.0, 2.3, 0.82, 1.0)),

@@ -1,0 +1,8 @@
+description: "The car (sedan) on dry asphalt from 35 mph, all four wheels under ABS"
+plant_preset: sedan
+period_ms: 5.0
+duration_s: 15.0
+initial_speed_mps: 15.65
+pedal: {apply_at_s: 1.0, ramp_s: 0.05}
+surfaces: {front: dry_asphalt, rear: dry_asphalt}
+controller: {dbc: dbc/abs_vehicle.dbc}

@@ -1,0 +1,10 @@
+description: "The car (sedan) from 35 mph: dry asphalt, then all four wheels onto wet concrete 0.6 s after the pedal"
+plant_preset: sedan
+period_ms: 5.0
+duration_s: 15.0
+initial_speed_mps: 15.65
+pedal: {apply_at_s: 1.0, ramp_s: 0.05}
+surfaces: {front: dry_asphalt, rear: dry_asphalt}
+surface_changes:
+  - {at_s: 1.6, front: wet_concrete, rear: wet_concrete}
+controller: {dbc: dbc/abs_vehicle.dbc}

@@ -1,0 +1,8 @@
+description: "The car (sedan) on split mu from 35 mph: left wheels on dry asphalt, right on wet concrete (steering held straight)"
+plant_preset: sedan
+period_ms: 5.0
+duration_s: 15.0
+initial_speed_mps: 15.65
+pedal: {apply_at_s: 1.0, ramp_s: 0.05}
+surfaces: {left: dry_asphalt, right: wet_concrete}
+controller: {dbc: dbc/abs_vehicle.dbc}
