@@ -21,7 +21,7 @@ from abs_common.wire import OK, Encoder, Parser
 
 from . import core
 from .cell import TestCell
-from .config import PlantConfig, Scenario
+from .config import PlantConfig, Scenario, check_plant_scenario
 from .oracle import OracleTracker
 from .plantcan import TX, PlantFrames, command, require_contract
 from .sensors import Sensors
@@ -68,6 +68,7 @@ class PlantNode:
             self._command = vehicle_command
             warm_up = vehicle_core.warm_up
         else:  # the drum test cell
+            check_plant_scenario(plant, scenario)  # a car's wheel keys on the test cell: one line
             self.cell = TestCell(plant, scenario)
             self.oracle = OracleTracker(plant, scenario, steps_per_call=400)
             self.encoder = Encoder(self.contract, TX, self.e2e)

@@ -321,7 +321,7 @@ class VehicleCell(TestCell):
     def true_slip(self, i: int) -> float:
         """Slip in the paper's sign convention (negative while braking), on the wheel's own ground speed."""
         v = self.wheel_ground_speed(i)
-        wr = float(self.S[vc.W + i]) * self.Q[vc.QW + i * vc.QW_N + vc.QW_R]
+        wr = float(self.S[vc.W + i]) * float(self.Q[vc.QW + i * vc.QW_N + vc.QW_R])
         den = max(v, wr)
         return 0.0 if den <= 1e-9 else (wr - v) / den
 
