@@ -48,7 +48,7 @@ def require_contract(contract: Contract, kind: str | None = None) -> None:
     the test cell's, or with the four-wheel signals the car's (``vehicle_frames``); with
     ``kind`` (a plant config's) also unless the DBC is that plant's."""
     from .cell import PHASES
-    from .vehicle_frames import check_pairing, is_four_wheel, require_vehicle_contract
+    from .vehicle_contract import check_pairing, is_four_wheel, require_vehicle_contract
 
     if kind is not None:
         check_pairing(kind, contract)

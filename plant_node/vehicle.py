@@ -28,9 +28,9 @@ from .config import (
     resolve_surface,
 )
 from .tyre import Surface
+from .vehicle_contract import SUFFIX
 
 WHEELS4 = VEHICLE_WHEELS
-SUFFIX = ("FL", "FR", "RL", "RR")  # the DBC's per-wheel signal suffixes
 G = 9.80665
 
 
