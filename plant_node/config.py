@@ -70,7 +70,7 @@ def car_wheel_surfaces(named: dict[str, SurfaceRef | None], where: str) -> dict[
     return out
 
 
-def check_plant_scenario(plant: "PlantConfig", scenario: "Scenario", where: str = "scenario") -> None:
+def check_plant_scenario(plant: PlantConfig, scenario: Scenario, where: str = "scenario") -> None:
     """What a scenario names must fit the plant it runs on (ConfigError, one line): a test
     cell's wheels are front and rear; a car has four, and no drum, lift or repeated stops."""
     if plant.kind == "testcell":

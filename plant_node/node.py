@@ -56,7 +56,7 @@ class PlantNode:
             from . import vehicle_core
             from .vehicle import VehicleCell
             from .vehicle import command as vehicle_command
-            from .vehicle_frames import TX as VTX
+            from .vehicle_contract import TX as VTX
             from .vehicle_frames import VehicleFrames
             from .vehicle_oracle import VehicleOracleTracker
             from .vehicle_sensors import VehicleSensors

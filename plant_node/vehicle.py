@@ -48,7 +48,7 @@ class VehicleValveCommand:
     release: tuple[float, float, float, float] = (0.0, 0.0, 0.0, 0.0)
 
     @classmethod
-    def from_signals(cls, sig: dict[str, float]) -> "VehicleValveCommand":
+    def from_signals(cls, sig: dict[str, float]) -> VehicleValveCommand:
         """A VALVE_CMD of abs_vehicle.dbc: Mode_* (0 PASSIVE, 1 ACTIVE) and the signed
         Duty_* in % (+ inlet/apply, - outlet/release, 0 hold)."""
         duty = [sig[f"Duty_{s}"] / 100.0 for s in SUFFIX]
@@ -112,7 +112,7 @@ class VehicleCell(TestCell):
 
     __test__ = False
 
-    def __init__(self, plant: PlantConfig, scenario: Scenario) -> None:  # noqa: D107 - TestCell's, for four wheels
+    def __init__(self, plant: PlantConfig, scenario: Scenario) -> None:
         check_plant_scenario(plant, scenario)
         self.plant = plant
         self.scenario = scenario

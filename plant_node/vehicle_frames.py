@@ -12,8 +12,8 @@ from abs_common.dbc import Contract
 from . import vehicle_core as vc
 from .plantcan import WIRE_FAULTS, PlantFrames, _applies
 from .vehicle import VehicleCell
+from .vehicle_contract import SCHEDULE
 from .vehicle_oracle import VehicleOracleTracker
-from .vehicle_contract import READS, SCHEDULE, TX, WRITES, check_pairing, is_four_wheel, require_vehicle_contract  # noqa: F401 - re-exported
 from .vehicle_sensors import VehicleSensors
 
 
@@ -21,7 +21,7 @@ class VehicleFrames(PlantFrames):
     """Builds each cycle's frames for one car."""
 
     def __init__(self, contract: Contract, cell: VehicleCell, sensors: VehicleSensors, oracle: VehicleOracleTracker,
-                 encoder, lockstep: bool) -> None:  # noqa: ANN001 - an abs_common.wire.Encoder
+                 encoder, lockstep: bool) -> None:
         self.cell, self.sensors, self.oracle, self.encoder = cell, sensors, oracle, encoder  # type: ignore[assignment]
         self.lockstep = lockstep
         period = cell.scenario.period_ms

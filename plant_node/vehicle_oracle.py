@@ -20,7 +20,7 @@ from .oracle import WINDOW, OracleTracker
 from .vehicle import VehicleSurfaceSchedule
 
 
-def peak_deceleration(car, mus: list[float], v: float) -> float:  # noqa: ANN001 - a VehicleConfig
+def peak_deceleration(car, mus: list[float], v: float) -> float:
     """Deceleration (m/s^2, positive) of ``car`` at speed ``v`` (m/s) with wheel i at peak mu ``mus[i]``."""
     m, h, L = car.mass_kg, car.cg_height_m, car.wheelbase_m
     wf, wr = car.axle_loads_n(0.0)

@@ -14,7 +14,13 @@ from abs_common.e2e import Profile2
 from abs_common.errors import UserError
 from abs_common.wire import OK, Encoder, Parser
 from plant_node import vehicle_core as vc
-from plant_node.config import PlantConfig, Scenario, load_plant, load_scenario, plant_preset
+from plant_node.config import (
+    PlantConfig,
+    Scenario,
+    load_plant,
+    load_scenario,
+    plant_preset,
+)
 from plant_node.node import PlantNode
 from plant_node.tyre import PRESETS
 from plant_node.vehicle import PASSIVE4, VehicleCell, VehicleValveCommand, command
@@ -37,7 +43,7 @@ def scen(over: dict | None = None) -> Scenario:
     return cfgmod.build(Scenario, cfgmod.deep_merge(base, over or {}), "scenario")
 
 
-def passive_stop(cell: VehicleCell, until: float | None = None, every=None) -> None:  # noqa: ANN001
+def passive_stop(cell: VehicleCell, until: float | None = None, every=None) -> None:
     while not cell.finished() and (until is None or cell.cycle_time < until - 1e-9):
         cell.set_command(PASSIVE4)
         cell.step()
