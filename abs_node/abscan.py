@@ -90,6 +90,15 @@ class AbsFrames:
         self.in_status = {s for s in ("EstConfidence", "FaultWheel", "RejectedFrames") if s in status_sigs}
         self.rejected_max = {n: contract.message(n).signals["RejectedFrames"].maximum
                              for n in (TX_STATUS, TX_DIAG) if "RejectedFrames" in contract.message(n).signals}
+        self.own = {n: frozenset(contract.message(n).payload_signals) for n in tx_messages(contract)}
+
+    def _enc(self, name: str, sig: dict) -> can.Message:
+        """Encode ``name`` from the values of ``sig`` its message has (the car spreads a
+        group's values over more frames)."""
+        own = self.own[name]
+        if len(sig) != len(own) or not own.issuperset(sig):
+            sig = {k: v for k, v in sig.items() if k in own}
+        return self.encoder.encode(name, sig)
 
     def status(self, state: str, active: tuple[bool, ...], fault: str, v_est: float, slip: list[float], *,
                confidence: float = 0.0, fault_wheel: int = 0, rejected: int = 0) -> list[can.Message]:
@@ -103,9 +112,9 @@ class AbsFrames:
             sig["EstConfidence"] = confidence
             sig["FaultWheel"] = fault_wheel
             sig["RejectedFrames"] = min(self.rejected_max.get(TX_STATUS, 255), rejected)
-        out = [self.encoder.encode(TX_STATUS, sig)]
+        out = [self._enc(TX_STATUS, sig)]
         if self.slip_frame:
-            out.append(self.encoder.encode(TX_SLIP, sig))
+            out.append(self._enc(TX_SLIP, sig))
         return out
 
     def diag(self, *, drum: bool, bus_state: int, law: str, targets: tuple[float, ...], confidence: float,
@@ -120,7 +129,7 @@ class AbsFrames:
         }
         for c in self.ch:
             sig[c.sig("TargetSlip")] = targets[c.index]
-        return self.encoder.encode(TX_DIAG, sig)
+        return self._enc(TX_DIAG, sig)
 
     def timing(self, late_cycles: int, worst_lateness_us: float, max_cycle_us: float) -> can.Message:
         return self.encoder.encode(TX_TIMING, {
