@@ -216,6 +216,42 @@ def set_receive_buffer(bus: can.BusABC, interface: str, size: int) -> str:
     return f", receive buffer {got} bytes"
 
 
+# python-can interfaces whose error frames follow linux/can/error.h (the class in the ID
+# bits, the controller status in data[1]): SocketCAN itself, socketcand (a remote
+# SocketCAN's frames), and the buses the project injects canerrsim's frames into
+SOCKETCAN_ERROR_LAYOUT = frozenset({"socketcan", "socketcand", "udp_multicast", "virtual"})
+
+
+def interface_of(bus: Any) -> str | None:
+    """The python-can interface a bus object belongs to (``can.interfaces.pcan.pcan`` ->
+    ``pcan``); None for a bus class defined outside python-can (a test's wrapper)."""
+    mod = type(bus).__module__ or ""
+    parts = mod.split(".")
+    if len(parts) >= 3 and parts[0] == "can" and parts[1] == "interfaces":
+        return parts[2]
+    return None
+
+
+def socketcan_error_frames(bus: Any) -> bool:
+    """True when the bus's error frames can be decoded in SocketCAN's layout
+    (``abs_common.errframes``); other adapters' error frames are only counted."""
+    name = interface_of(bus)
+    return name is None or name in SOCKETCAN_ERROR_LAYOUT
+
+
+def reports_bus_state(bus: Any) -> bool:
+    """True when the interface answers python-can's ``bus.state`` from the adapter (its
+    class overrides ``BusABC.state``); SocketCAN reports its state in error frames."""
+    return interface_of(bus) not in SOCKETCAN_ERROR_LAYOUT and type(bus).state is not can.BusABC.state
+
+
+def rx_timestamps_from_kernel(bus: Any) -> bool:
+    """True when a received message's ``timestamp`` is the moment the kernel received
+    the frame (SocketCAN: python-can asks for SO_TIMESTAMPNS, wall clock), so the time it
+    then waited in the socket's receive queue can be measured."""
+    return interface_of(bus) == "socketcan"
+
+
 def recv_counted(bus: can.BusABC, timeout: float, stats: Any) -> can.Message | None:
     """``bus.recv`` for a node's loop, which must outlive its bus: a receive error
     (ENETDOWN after a link flap, a closed socket) adds one to ``stats.receive_errors``,

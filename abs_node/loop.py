@@ -5,7 +5,14 @@ it does not come within 1.5 periods of the last one, a watchdog step runs on
 the deadline (every period) so that timeouts are detected and the passive
 command goes out. Sim clock: a step runs when the cycle's SIM_TIME frame
 arrives, with its time. Both measure the compute time of each cycle and its
-lateness against ``deadline_ms`` after the trigger.
+lateness against ``deadline_ms`` after the trigger: on SocketCAN from the moment the
+kernel received the trigger frame (its receive timestamp), so the time it waited in
+the socket's receive queue counts; elsewhere from the moment the loop took it.
+
+The CAN controller's state: SocketCAN (and the buses canerrsim's frames are injected
+into) report it in error frames, decoded in SocketCAN's layout; other adapters' error
+frames are only counted, and where python-can reports the adapter's state (``bus.state``)
+it is polled: ``BusState.ERROR`` is bus-off, leaving it a restart.
 """
 
 from __future__ import annotations
@@ -19,7 +26,8 @@ from dataclasses import dataclass, field
 
 import can
 
-from abs_common.bus import recv_counted
+from abs_common import errframes
+from abs_common.bus import recv_counted, reports_bus_state, rx_timestamps_from_kernel, socketcan_error_frames
 
 from .node import BUS_STATES, AbsNode
 
@@ -36,6 +44,22 @@ class LoopStats:
     receive_errors: int = 0
     compute_us: list[float] | None = None
     sent_by_id: Counter = field(default_factory=Counter)  # frames put on the bus, per arbitration ID
+    # trigger frames' time in the receive queue (kernel timestamp to the loop taking them), SocketCAN
+    queued_frames: int = 0
+    queued_sum_us: float = 0.0
+    queued_max_us: float = 0.0
+    queued_over_1ms: int = 0
+    queued_us: list[float] | None = None
+
+    def queued(self, us: float) -> None:
+        self.queued_frames += 1
+        self.queued_sum_us += us
+        if us > self.queued_max_us:
+            self.queued_max_us = us
+        if us > 1000.0:
+            self.queued_over_1ms += 1
+        if self.queued_us is not None:
+            self.queued_us.append(us)
 
 
 class Watchdog:
@@ -72,6 +96,58 @@ def send_all(bus: can.BusABC, frames: list[can.Message], stats: LoopStats) -> bo
     return ok
 
 
+QUEUE_SANE_NS = 10_000_000_000  # a receive timestamp further back than this: the wall clock was stepped
+
+
+def queued_ns(msg: can.Message, wall_ns: int) -> int:
+    """How long ``msg`` waited between the kernel's receive timestamp (wall clock) and
+    ``wall_ns``; 0 when the timestamp is missing or not believable (a clock step)."""
+    ts = msg.timestamp
+    if not ts:
+        return 0
+    q = wall_ns - int(ts * 1e9)
+    return q if 0 < q < QUEUE_SANE_NS else 0
+
+
+class BusStatePoll:
+    """An adapter that is not SocketCAN, whose python-can bus reports its state
+    (``bus.state``): polled every 100 ms; ``BusState.ERROR`` goes to the node as the
+    SocketCAN bus-off error frame, leaving it as the restarted one (the node's one rule
+    for both: BUS_OFF fault, then counters re-synchronised)."""
+
+    EVERY_NS = 100_000_000
+
+    def __init__(self, bus: can.BusABC) -> None:
+        self.bus = bus
+        self.next_ns = 0
+        self.error = False
+        self.failed = False
+
+    def poll(self, node: AbsNode, now_ns: int) -> bool:
+        """True when the state changed (and was fed to the node)."""
+        if self.failed or now_ns < self.next_ns:
+            return False
+        self.next_ns = now_ns + self.EVERY_NS
+        try:
+            state = self.bus.state
+        except Exception as exc:  # an adapter that cannot say: stop asking
+            self.failed = True
+            log.warning("bus state: cannot read it from the adapter (%s); not polled again", exc)
+            return False
+        error = state is can.BusState.ERROR
+        if error == self.error:
+            return False
+        self.error = error
+        node.feed(errframes.error_frame(["BusOff"] if error else ["Restarted"]), now_ns)
+        return True
+
+
+def _uncoded(msg: can.Message) -> can.Message:
+    """An error frame in another adapter's layout: counted, not decoded as SocketCAN's."""
+    return can.Message(timestamp=msg.timestamp, arbitration_id=0, data=b"", is_error_frame=True,
+                       is_extended_id=False, channel=msg.channel)
+
+
 def run(
     bus: can.BusABC,
     node: AbsNode,
@@ -87,17 +163,31 @@ def run(
     wall = cfg.clock == "wall"
     watchdog = Watchdog(int(round(cfg.dt * 1e9)))
     events = _Events(node)
+    kernel_ts = wall and rx_timestamps_from_kernel(bus)
+    if kernel_ts:
+        stats.queued_us = [] if keep_times else None
+    decode_errors = socketcan_error_frames(bus)
+    state_poll = BusStatePoll(bus) if wall and reports_bus_state(bus) else None
+    if state_poll is not None:
+        log.info("bus state: polled from the adapter (python-can bus.state); its error frames are counted, not decoded")
+    elif not decode_errors:
+        log.warning("bus state: this interface reports no CAN controller state; error frames are counted, not decoded (no BUS_OFF)")
     while not stop.is_set():
         timeout = 0.1
         if wall and watchdog.at is not None:
             timeout = max(0.0, (watchdog.at - time.monotonic_ns()) / 1e9)
         msg = recv_counted(bus, timeout, stats)
         now = time.monotonic_ns()
+        wall_now = time.time_ns() if kernel_ts and msg is not None else 0
         if tick is not None:
             tick(now)
+        if state_poll is not None and state_poll.poll(node, now):
+            events.check()
         if msg is not None:
             stats.frames_in += 1
             t0 = time.perf_counter_ns()
+            if msg.is_error_frame and not decode_errors:
+                msg = _uncoded(msg)
             if node.feed(msg, now):
                 step_now = now if wall else (node.sim_now_ns or 0)
                 frames = node.step(step_now)
@@ -105,8 +195,14 @@ def run(
                 t1 = time.perf_counter_ns()
                 compute_us = (t1 - t0) / 1000.0
                 sent = time.monotonic_ns()
-                # lateness against the wall clock means nothing in lock-step: only the wall clock has deadlines
-                lateness_us = (sent - now - deadline_ns) / 1000.0 if wall else -1.0
+                # lateness against the wall clock means nothing in lock-step: only the wall clock has deadlines;
+                # on SocketCAN it counts from the frame's arrival in the kernel (its time in the queue included)
+                arrived = now
+                if kernel_ts:
+                    q = queued_ns(msg, wall_now)
+                    stats.queued(q / 1000.0)
+                    arrived = now - q
+                lateness_us = (sent - arrived - deadline_ns) / 1000.0 if wall else -1.0
                 node.timing.record(compute_us, lateness_us)
                 stats.cycles += 1
                 if stats.compute_us is not None:
@@ -123,6 +219,11 @@ def run(
             events.check()
     # leave the valves de-energised: base braking
     send_all(bus, node.passive_frames(), stats)
+    if stats.queued_frames:
+        log.info(
+            "receive queue (kernel timestamps): %d trigger frames, mean %.0f us, max %.0f us, %d over 1 ms",
+            stats.queued_frames, stats.queued_sum_us / stats.queued_frames, stats.queued_max_us, stats.queued_over_1ms,
+        )
     return stats
 
 
