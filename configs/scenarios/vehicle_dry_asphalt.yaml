@@ -5,4 +5,5 @@ duration_s: 15.0
 initial_speed_mps: 15.65
 pedal: {apply_at_s: 1.0, ramp_s: 0.05}
 surfaces: {front: dry_asphalt, rear: dry_asphalt}
-controller: {dbc: dbc/abs_vehicle.dbc}
+# the car's contract and its rear brakes (8 N m/bar, the sedan preset's)
+controller: {dbc: dbc/abs_vehicle.dbc, rear: {brake_gain_nm_per_bar: 8.0}}

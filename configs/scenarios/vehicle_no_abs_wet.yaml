@@ -7,4 +7,5 @@ pedal: {apply_at_s: 1.0, ramp_s: 0.05}
 surfaces: {front: wet_concrete, rear: wet_concrete}
 controller:
   dbc: dbc/abs_vehicle.dbc
+  rear: {brake_gain_nm_per_bar: 8.0}
   controller: {law: none}

@@ -19,7 +19,8 @@ from plant_node.config import PlantConfig, plants_dir, resolve_surface
 
 from ..conftest import ROOT, run_py
 
-MEMBERS = sorted(p.stem for p in plants_dir().glob("*.yaml"))
+# the test cell's family (commissioning lifts a wheel off the drum: a car's presets have none)
+MEMBERS = sorted(p.stem for p in plants_dir().glob("*.yaml") if "kind: vehicle" not in p.read_text())
 TOL = 0.15
 
 

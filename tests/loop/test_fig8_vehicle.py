@@ -1,0 +1,60 @@
+"""The paper's Fig. 8 on the four-wheel car: the controller's four channels against the
+vehicle emulator, in lock-step without a bus (the same frames as on the bus), read back
+from the recorded log as the report reads it.
+
+- wet concrete from 35 mph (the paper's test): no wheel locks above 2 m/s, the slip of
+  every wheel tracks its target, window efficiency >= 0.95 with the speed estimated
+  from the wheels and the accelerometer (the paper's indirect reference);
+- without ABS all four wheels lock;
+- split mu: rear select-low keeps the car straighter than four independent channels.
+"""
+
+from __future__ import annotations
+
+import pytest
+
+from abs_common.logs import read_log
+from abs_testcell import report
+from abs_testcell.inproc import run_inproc
+
+
+def metrics(tmp_path, scenario, **kw):
+    res = run_inproc(scenario, tmp_path / scenario, **kw)
+    data = read_log(res.log_path, res.node.contract)
+    assert len(data.contract.channels) == 4
+    return report.compute(data)
+
+
+def test_fig8_wet_concrete_four_wheels(tmp_path):
+    m = metrics(tmp_path, "fig8_wet_concrete_35mph")
+    r = m["run"]
+    assert r["stopped"] and r["initial_speed_mps"] == pytest.approx(15.65, abs=0.05)
+    assert r["efficiency"] >= 0.95, r
+    wheels = m["wheels"]
+    assert set(wheels) == {"front_left", "front_right", "rear_left", "rear_right"}
+    for name, w in wheels.items():
+        assert w["lock_events"] == 0, (name, w)
+        assert w["control_start_s"] is not None, name
+        assert w["slip_rms_error"] < 0.03, (name, w["slip_rms_error"])
+    se = m["speed_estimate"]
+    assert se["max_abs_error_mps"] < 0.5, se
+
+
+def test_without_abs_every_wheel_locks(tmp_path):
+    m = metrics(tmp_path, "vehicle_no_abs_wet")
+    for name, w in m["wheels"].items():
+        assert w["lock_events"] >= 1, (name, w)
+    with_abs = metrics(tmp_path, "fig8_wet_concrete_35mph")
+    assert m["run"]["stopping_distance_m"] > 1.05 * with_abs["run"]["stopping_distance_m"]
+
+
+def test_split_mu_select_low_keeps_the_car_straighter(tmp_path):
+    ind = metrics(tmp_path, "vehicle_split_mu")
+    sl = metrics(tmp_path, "vehicle_split_mu", abs_overrides={"controller": {"rear_select_low": True}})
+    for m in (ind, sl):
+        assert m["run"]["stopped"]
+        assert all(w["lock_events"] == 0 for w in m["wheels"].values()), m["wheels"]
+    yi, ys = abs(ind["vehicle"]["peak_yaw_rate_deg_s"]), abs(sl["vehicle"]["peak_yaw_rate_deg_s"])
+    assert ys < yi, (ys, yi)
+    # the price: a longer stop (the high-mu rear wheel brakes at the low-mu wheel's level)
+    assert sl["run"]["stopping_distance_m"] >= ind["run"]["stopping_distance_m"]
