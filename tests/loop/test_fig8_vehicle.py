@@ -11,6 +11,7 @@ from the recorded log as the report reads it.
 
 from __future__ import annotations
 
+import numpy as np
 import pytest
 
 from abs_common.logs import read_log
@@ -18,11 +19,13 @@ from abs_testcell import report
 from abs_testcell.inproc import run_inproc
 
 
-def metrics(tmp_path, scenario, **kw):
-    res = run_inproc(scenario, tmp_path / scenario, **kw)
+def metrics(tmp_path, scenario, tag="", **kw):
+    res = run_inproc(scenario, tmp_path / (scenario + tag), **kw)
     data = read_log(res.log_path, res.node.contract)
     assert len(data.contract.channels) == 4
-    return report.compute(data)
+    m = report.compute(data)
+    m["data"] = data
+    return m
 
 
 def test_fig8_wet_concrete_four_wheels(tmp_path):
@@ -50,7 +53,13 @@ def test_without_abs_every_wheel_locks(tmp_path):
 
 def test_split_mu_select_low_keeps_the_car_straighter(tmp_path):
     ind = metrics(tmp_path, "vehicle_split_mu")
-    sl = metrics(tmp_path, "vehicle_split_mu", abs_overrides={"controller": {"rear_select_low": True}})
+    sl = metrics(tmp_path, "vehicle_split_mu", "_sl", abs_overrides={"controller": {"rear_select_low": True}})
+    # select-low: one command for both rear valves; individual: each its own
+    for m, same in ((sl, True), (ind, False)):
+        cmd = m["data"]["VALVE_CMD"]
+        on = cmd.get("Mode_RL") > 0.5
+        assert on.sum() > 100
+        assert np.array_equal(cmd.get("Duty_RL")[on], cmd.get("Duty_RR")[on]) == same
     for m in (ind, sl):
         assert m["run"]["stopped"]
         assert all(w["lock_events"] == 0 for w in m["wheels"].values()), m["wheels"]
@@ -58,3 +67,12 @@ def test_split_mu_select_low_keeps_the_car_straighter(tmp_path):
     assert ys < yi, (ys, yi)
     # the price: a longer stop (the high-mu rear wheel brakes at the low-mu wheel's level)
     assert sl["run"]["stopping_distance_m"] >= ind["run"]["stopping_distance_m"]
+
+
+def test_select_low_needs_four_channels():
+    from abs_common.config import ConfigError
+    from abs_node.config import load_abs
+    from abs_node.node import AbsNode
+
+    with pytest.raises(ConfigError, match="rear_select_low needs a car's four channels"):
+        AbsNode(load_abs(None, {"controller": {"rear_select_low": True}}))
