@@ -1,4 +1,4 @@
-"""abs-testcell report: metrics and plots of any recorded log of the test cell.
+"""abs-testcell report: metrics and plots of any recorded log of the test cell or the car.
 
 The log is checked first, as every run checks its own: its alive counters must be
 continuous (no frame lost), the plant's truth frames must be there. A log that
@@ -13,6 +13,7 @@ from pathlib import Path
 
 from abs_common.cli import output_dir, subcommand
 from abs_common.dbc import load_contract
+from abs_common.logs import guess_contract
 from abs_common.errors import UserError
 from plant_node.config import load_scenario
 
@@ -25,6 +26,7 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.add_argument("log", help="log file in any format python-can reads")
     p.add_argument("--out", help="output directory (default: next to the log)")
     p.add_argument("--period-ms", type=float, default=5.0, help="control period of the run (to count frames lost in long gaps; default 5)")
+    p.add_argument("--dbc", help="the DBC the log follows (default: the shipped one whose frames it carries: the test cell's or the car's)")
     p.add_argument("--no-plot", action="store_true")
     p.set_defaults(func=_do)
 
@@ -35,7 +37,7 @@ def _do(args: argparse.Namespace) -> int:
     if not Path(args.log).is_file():
         raise UserError(f"{args.log}: log file not found", 2)
     out = output_dir(args.out) if args.out else Path(args.log).parent
-    contract = load_contract()
+    contract = load_contract(args.dbc) if args.dbc else guess_contract(args.log)
     # every fault and lost command is accepted here (a log does not say what its scenario
     # expected); the wire faults of a run's scenario.yaml beside the log excuse their gaps
     codes = tuple(contract.message("ABS_STATUS").signals["FaultCode"].choices.values())
