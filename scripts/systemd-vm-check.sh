@@ -1,39 +1,61 @@
 #!/usr/bin/env bash
-# Boot a throwaway VM with systemd as PID 1 and check the deploy/ path there: install.sh,
-# can-link@vcan0 + abs-node@vcan0 (Type=notify, watchdog), candump, errsim BusOff into the
-# running service, journalctl, systemctl stop. Results in .vm-systemd/ (inner.log,
-# from the guest's console). Needs root: for the run it puts a boot-time unit into this
-# machine's /etc (the guest's /etc is an overlay of it), guarded by a flag file, and
-# removes both afterwards. Not part of CI (about 10 minutes, emulated).
+# The deployment under systemd as PID 1: boots a throwaway VM (virtme-ng --systemd on
+# this machine's own files, read-only, software-emulated where there is no KVM) and runs
+# tests/vm/test_systemd.py there: install.sh, systemctl enable --now can-link@vcan0
+# abs-node@vcan0 with the plant on vcan0, the real-time grants, the watchdog, the
+# freshness file, systemctl stop, crashes and the start limit. Nothing is written
+# outside the repository (the results are in .vm-systemd/) and /tmp. Fails unless every
+# test ran and passed.
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 ROOT=$PWD
 RES=$ROOT/.vm-systemd
-rm -rf "$RES"; mkdir -p "$RES"
-UNIT=/etc/systemd/system/abs-systemd-check.service
-cat > "$UNIT" <<UNITEOF
-[Unit]
-Description=abs-node deployment check (only in the check VM)
-ConditionPathExists=$RES/go
-After=multi-user.target
+rm -rf "$RES"
+mkdir -p "$RES/tmp" "$RES/numba" "$RES/home"
+PY=$ROOT/.venv/bin/python
+as_root() { if [ "$(id -u)" = 0 ]; then "$@"; else sudo "$@"; fi; }
 
-[Service]
-Type=oneshot
-ExecStart=/bin/sh $ROOT/scripts/systemd-vm-inner.sh $ROOT $RES
-ExecStopPost=/bin/systemctl poweroff
-StandardOutput=journal+console
-StandardError=journal+console
-UNITEOF
-mkdir -p /etc/systemd/system/multi-user.target.wants
-ln -sf "$UNIT" /etc/systemd/system/multi-user.target.wants/abs-systemd-check.service
-touch "$RES/go"
+need=()
+command -v qemu-system-x86_64 >/dev/null || need+=(qemu-system-x86)
+ls /boot/vmlinuz-* >/dev/null 2>&1 || need+=(linux-image-amd64)
+dpkg -s busybox-static >/dev/null 2>&1 || need+=(busybox-static)
+command -v ip >/dev/null || need+=(iproute2)
+dpkg -s can-utils >/dev/null 2>&1 || need+=(can-utils)
+dpkg -s kmod >/dev/null 2>&1 || need+=(kmod)
+# the guest boots this machine's systemd (PID 1, systemctl, journalctl)
+[ -x /lib/systemd/systemd ] || need+=(systemd)
+if [ ${#need[@]} -gt 0 ]; then
+  echo "systemd-vm: installing ${need[*]}" >&2
+  as_root env DEBIAN_FRONTEND=noninteractive apt-get update -qq
+  as_root env DEBIAN_FRONTEND=noninteractive apt-get install -y -qq "${need[@]}" >/dev/null
+fi
+[ -x "$ROOT/.venv/bin/vng" ] || "$PY" -m pip install -q --disable-pip-version-check -e ".[vm]"
 KERNEL=$(ls -1 /boot/vmlinuz-* | sort -V | tail -n 1)
 t0=$(date +%s)
-timeout 1500 "$ROOT/.venv/bin/vng" --systemd --disable-kvm --force-9p --cpus 2 --memory 2G --rwdir "$RES" \
-  --overlay-rwdir /etc --overlay-rwdir /opt --overlay-rwdir /var \
-  --run "$KERNEL" > "$RES/console.log" 2>&1 < /dev/null || true
-rm -f /etc/systemd/system/multi-user.target.wants/abs-systemd-check.service "$UNIT" "$RES/go"
-echo "systemd-vm-check: VM finished in $(( $(date +%s) - t0 )) s" >&2
-# the check's own output, from the console
-sed -n '/### systemd/,/### done/p' "$RES/console.log" | sed 's/\x1b\[[0-9;]*m//g' > "$RES/inner.log"
-cat "$RES/inner.log"
+echo "systemd-vm: booting $KERNEL with systemd as PID 1 (emulated: about 10 minutes)" >&2
+# HOME: virtme-ng keeps its per-run files (the serial console's unit drop-in) under
+# ~/.cache; here that is inside .vm-systemd. vng starts virtme-run by name: the venv's
+# bin on PATH.
+timeout 2400 env HOME="$RES/home" PATH="$ROOT/.venv/bin:$PATH" "$ROOT/.venv/bin/vng" --systemd --disable-kvm --force-9p \
+  --cpus 2 --memory 2G --cwd "$ROOT" --rwdir "$RES" --run "$KERNEL" \
+  --exec "sh $ROOT/scripts/systemd-vm-inner.sh $ROOT $RES" > "$RES/console.log" 2>&1 < /dev/null || true
+echo "systemd-vm: VM finished in $(( $(date +%s) - t0 )) s" >&2
+[ -f "$RES/progress.log" ] && cat "$RES/progress.log" >&2
+if [ -f "$RES/evidence.log" ]; then cat "$RES/evidence.log"; fi
+if [ -f "$RES/pytest.out" ]; then tail -n 60 "$RES/pytest.out"; else tail -n 40 "$RES/console.log" >&2; fi
+"$PY" - "$RES/junit.xml" <<'PYEOF'
+import sys, xml.etree.ElementTree as ET
+from pathlib import Path
+p = Path(sys.argv[1])
+if not p.exists():
+    print("systemd-vm: FAILED: no test results (the systemd VM tests did not run)", file=sys.stderr); sys.exit(1)
+root = ET.parse(p).getroot()
+suites = [root] if root.tag == "testsuite" else list(root)
+n = sum(int(s.get("tests", 0)) for s in suites)
+bad = sum(int(s.get("failures", 0)) + int(s.get("errors", 0)) for s in suites)
+skipped = sum(int(s.get("skipped", 0)) for s in suites)
+names = [c.get("name") for s in suites for c in s.iter("testcase")]
+ok = n > 0 and bad == 0 and skipped == 0
+print(f"systemd-vm: {'PASSED' if ok else 'FAILED'}: {n} run, {bad} failed, {skipped} skipped: {', '.join(names)}", file=sys.stderr)
+sys.exit(0 if ok else 1)
+PYEOF

@@ -1,50 +1,23 @@
 #!/bin/sh
-# Runs as a oneshot unit inside the systemd check VM (see systemd-vm-check.sh).
+# Runs inside the systemd VM of scripts/systemd-vm-check.sh, as root, with systemd as
+# PID 1 (started by virtme-ng's guest agent on the serial console once the system is
+# up). The guest sees the host's files read-only; $2 is the one writable directory.
+# tests/vm/test_systemd.py does the rest: the README's deployment steps and the
+# service's life under systemd.
 ROOT=$1
 RES=$2
-# (in systemd mode the guest's view of the host files is read-only: the output goes to
-# the console, which the host keeps in console.log)
-exec 2>&1
-export PATH=/usr/sbin:/usr/bin:/sbin:/bin
-step() { echo; echo "### $*"; }
-step "systemd $(systemctl --version | head -n 1), PID 1: $(cat /proc/1/comm)"
-modprobe vcan; modprobe can-raw
-step "install (ENV: the checkout's venv)"
-ENV=$ROOT/.venv sh "$ROOT/deploy/install.sh"
-# the venv's interpreter lives under /root (pyenv), which a DynamicUser cannot read: run as root here
-mkdir -p /etc/systemd/system/abs-node@.service.d
-printf '[Service]\nDynamicUser=no\n' > /etc/systemd/system/abs-node@.service.d/check.conf
-systemctl daemon-reload
-step "systemctl enable --now abs-node@vcan0"
-systemctl enable --now abs-node@vcan0.service
-echo "enable: exit $?"
-for i in $(seq 1 120); do
-  [ "$(systemctl is-active abs-node@vcan0.service)" = active ] && break
-  sleep 1
-done
-step "status after ${i} s"
-systemctl status --no-pager can-link@vcan0.service abs-node@vcan0.service
-systemctl show abs-node@vcan0.service -p Type -p NotifyAccess -p WatchdogUSec -p StatusText -p MainPID -p NRestarts -p LimitRTPRIO
-step "candump -t d -n 12 vcan0"
-timeout 60 candump -t d -n 12 vcan0
-step "errsim TxPassive, then BusOff, then Restarted, into the running service"
-"$ROOT/.venv/bin/abs-testcell" errsim TxPassive TxErrorCount=128 -i socketcan -c vcan0
-sleep 3
-"$ROOT/.venv/bin/abs-testcell" errsim BusOff -i socketcan -c vcan0
-sleep 3
-timeout 60 candump -n 6 vcan0,200:7FF
-"$ROOT/.venv/bin/abs-testcell" errsim Restarted -i socketcan -c vcan0
-sleep 3
-step "abs-node monitor --once"
-timeout 120 "$ROOT/.venv/bin/abs-node" monitor --once --duration 60 -i socketcan -c vcan0
-step "watchdog: NRestarts and state after 30 s"
-sleep 30
-systemctl show abs-node@vcan0.service -p ActiveState -p SubState -p NRestarts -p StatusText
-step "systemctl stop"
-systemctl stop abs-node@vcan0.service
-systemctl show abs-node@vcan0.service -p ActiveState -p Result -p ExecMainStatus
-step "journalctl -u abs-node@vcan0"
-journalctl -u abs-node@vcan0.service -u can-link@vcan0.service --no-pager -o short-monotonic
-echo "### done"
+export PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin
+export ABS_EMULATED_GUEST=1 ABS_SYSTEMD_GUEST=1 ABS_VM_RESULTS=$RES HOME=$RES/tmp TMPDIR=$RES/tmp \
+  PYTHONDONTWRITEBYTECODE=1 NUMBA_CACHE_DIR=$RES/numba MPLCONFIGDIR=$RES/tmp
+cd "$ROOT" || exit 1
+echo "systemd-vm: guest up $(cut -d' ' -f1 /proc/uptime) s, PID 1 $(cat /proc/1/comm)" > "$RES/progress.log"
+# the emulator's numba kernels, compiled once into the cache the plant then loads
+"$ROOT/.venv/bin/python" -c "from plant_node import core; core.warm_up()" > "$RES/warmup.out" 2>&1
+echo "systemd-vm: warm-up done $(cut -d' ' -f1 /proc/uptime) s" >> "$RES/progress.log"
+"$ROOT/.venv/bin/python" -m pytest tests/vm -p no:cacheprovider --basetemp="$RES/tmp/pytest" \
+  --junitxml="$RES/junit.xml" -q -rA > "$RES/pytest.out" 2>&1
+echo $? > "$RES/rc"
+echo "systemd-vm: tests done $(cut -d' ' -f1 /proc/uptime) s" >> "$RES/progress.log"
+journalctl -u abs-node@vcan0.service -u can-link@vcan0.service --no-pager -o short-monotonic > "$RES/journal.txt" 2>&1
+journalctl -b --no-pager -o short-monotonic -p warning > "$RES/journal-warnings.txt" 2>&1
 sync
-systemctl poweroff
