@@ -76,3 +76,27 @@ def test_select_low_needs_four_channels():
 
     with pytest.raises(ConfigError, match="rear_select_low needs a car's four channels"):
         AbsNode(load_abs(None, {"controller": {"rear_select_low": True}}))
+
+
+def test_a_stuck_rear_right_sensor_on_the_car_names_its_wheel(tmp_path):
+    scen = tmp_path / "fault.yaml"
+    scen.write_text(
+        "description: car, the rear right wheel sensor sticks mid-stop\nplant_preset: sedan\nduration_s: 3.0\n"
+        "initial_speed_mps: 15.65\npedal: {apply_at_s: 1.0, ramp_s: 0.05}\nsurfaces: {front: wet_concrete, rear: wet_concrete}\n"
+        "controller: {dbc: dbc/abs_vehicle.dbc, rear: {brake_gain_nm_per_bar: 8.0}}\n"
+        "faults:\n  - {kind: wheel_stuck, wheel: rear_right, at_s: 2.0}\nexpect_faults: [WHEEL_SPEED_STUCK]\n"
+    )
+    res = run_inproc(str(scen), tmp_path / "run")
+    data = read_log(res.log_path, res.node.contract)
+    c = data.contract
+    st = data["ABS_STATUS"]
+    k = np.nonzero(st.get("State") == c.choices("ABS_STATUS", "State")["FAULT"])[0]
+    assert len(k), "the stuck sensor latched no fault"
+    t_fault = st.t[k[0]]
+    assert 2.0 < t_fault <= 2.06, t_fault  # within 60 ms of a wheel stuck under control
+    assert c.choice_name("ABS_STATUS", "FaultCode", int(st.get("FaultCode")[k[0]])) == "WHEEL_SPEED_STUCK"
+    assert st.get("FaultWheel")[k[0]] == 8  # bit 3: rear right
+    cmd = data["VALVE_CMD"]
+    after = cmd.t > t_fault + 0.006
+    for sfx in ("_FL", "_FR", "_RL", "_RR"):
+        assert np.all(cmd.get("Mode" + sfx)[after] == 0)  # every valve passive: base braking
