@@ -81,6 +81,25 @@ def test_inprocess_lockstep_log_equals_bus_log(udp_runs, tmp_path):
     assert res.log_path.read_bytes() == (out / "run.log").read_bytes()
 
 
+def test_the_car_two_processes_on_a_bus_equals_in_process(tmp_path, udp_port):
+    """Fig. 8: the four-channel controller and the vehicle emulator as two processes; the
+    log reads as the car's (its own DBC, picked from the frames) and equals the
+    in-process lock-step log byte for byte."""
+    from abs_common.logs import guess_contract
+    from abs_testcell.inproc import run_inproc
+
+    out = tmp_path / "fig8"
+    p = run_py(["-m", "abs_testcell.cli", "run", "fig8_wet_concrete_35mph", "--out", str(out), "--no-plot",
+                "-i", "udp_multicast", "--bus-kwargs", f"port={udp_port}"], timeout=900)
+    assert p.returncode == 0, p.stderr[-2000:]
+    c = guess_contract(out / "run.log")
+    assert [ch.suffix for ch in c.channels] == ["_FL", "_FR", "_RL", "_RR"]
+    m = compute(read_log(out / "run.log", c))
+    assert m["run"]["efficiency"] >= 0.95
+    assert [w["lock_events"] for w in m["wheels"].values()] == [0, 0, 0, 0]
+    assert run_inproc("fig8_wet_concrete_35mph", tmp_path / "inproc").log_path.read_bytes() == (out / "run.log").read_bytes()
+
+
 @pytest.mark.vcan
 def test_closed_loop_over_vcan(tmp_path, vcan):
     m, out = run(tmp_path, "fig5_dry_slip010", "-i", "socketcan", "-c", vcan)
@@ -89,6 +108,20 @@ def test_closed_loop_over_vcan(tmp_path, vcan):
     from abs_testcell.inproc import run_inproc
 
     assert run_inproc("fig5_dry_slip010", tmp_path / "inproc").log_path.read_bytes() == (out / "run.log").read_bytes()
+
+
+@pytest.mark.vcan
+def test_the_car_over_vcan(tmp_path, vcan):
+    """The four-channel controller against the vehicle emulator on SocketCAN."""
+    from abs_common.dbc import load_contract
+
+    out = tmp_path / "fig8"
+    p = run_py(["-m", "abs_testcell.cli", "run", "fig8_wet_concrete_35mph", "--out", str(out), "--no-plot",
+                "-i", "socketcan", "-c", vcan], timeout=900)
+    assert p.returncode == 0, p.stderr[-2000:]
+    m = compute(read_log(out / "run.log", load_contract("abs_vehicle.dbc")))
+    assert m["run"]["efficiency"] >= 0.95
+    assert [w["lock_events"] for w in m["wheels"].values()] == [0, 0, 0, 0]
 
 
 def test_estimator_goal_with_bias_and_noise(tmp_path):
