@@ -77,3 +77,41 @@ def test_bus_load_under_30_percent_at_5_ms(contract):
     assert load.worst_case < 0.30
     assert 0.20 < load.nominal < load.worst_case
     assert frame_bits(8, True) == 135 and frame_bits(8, False) == 111
+
+
+def test_the_dbc_names_the_wheels():
+    from abs_common.dbc import load_contract
+
+    tc, car = load_contract(), load_contract("abs_vehicle.dbc")
+    assert [(c.suffix, c.name, c.axle) for c in tc.channels] == [("_F", "front", "front"), ("_R", "rear", "rear")]
+    assert [(c.suffix, c.axle, c.side) for c in car.channels] == [
+        ("_FL", "front", "left"), ("_FR", "front", "right"), ("_RL", "rear", "left"), ("_RR", "rear", "right")]
+    # the messages both DBCs share unchanged keep their IDs; those that changed have their own
+    for name in ("VEHICLE_MOTION", "VALVE_CMD_AUTH", "ABS_TIMING", "PLANT_STATE", "PLANT_INFO", "SIM_TIME"):
+        assert tc.message(name).frame_id == car.message(name).frame_id
+    for name in ("WHEEL_SPEEDS", "VALVE_CMD", "BRAKE_STATUS", "ABS_STATUS", "ABS_DIAG", "PLANT_TRUTH"):
+        assert tc.message(name).frame_id != car.message(name).frame_id
+
+
+def test_the_controller_fills_every_frame_of_either_dbc():
+    from abs_common.dbc import load_contract
+    from abs_node.node import require_contract
+
+    for c in (load_contract(), load_contract("abs_vehicle.dbc")):
+        require_contract(c)  # every message it sends completely, every signal it reads present
+
+
+def test_a_log_tells_its_dbc(tmp_path):
+    import can
+
+    from abs_common.dbc import load_contract
+    from abs_common.logs import guess_contract
+
+    for dbc in (None, "abs_vehicle.dbc"):
+        c = load_contract(dbc)
+        ws = c.message("WHEEL_SPEEDS")
+        path = tmp_path / f"{ws.frame_id}.log"
+        with can.Logger(str(path)) as w:
+            for k in range(3):
+                w.on_message_received(can.Message(timestamp=k * 0.005, arbitration_id=ws.frame_id, data=bytes(ws.dlc), is_extended_id=False))
+        assert guess_contract(path).path == c.path
