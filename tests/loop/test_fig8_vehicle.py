@@ -100,3 +100,14 @@ def test_a_stuck_rear_right_sensor_on_the_car_names_its_wheel(tmp_path):
     after = cmd.t > t_fault + 0.006
     for sfx in ("_FL", "_FR", "_RL", "_RR"):
         assert np.all(cmd.get("Mode" + sfx)[after] == 0)  # every valve passive: base braking
+
+
+def test_a_car_log_replays_bit_exact(tmp_path):
+    import sys
+    import subprocess
+
+    res = run_inproc("fig8_wet_concrete_35mph", tmp_path / "run")
+    p = subprocess.run([sys.executable, "-m", "abs_node.cli", "replay", str(res.log_path), "--config", str(tmp_path / "run" / "abs_node.yaml")],
+                       capture_output=True, text=True, timeout=300)
+    assert p.returncode == 0, p.stderr[-1500:]
+    assert "AGREE" in p.stderr and "bit-exact yes" in p.stderr, p.stderr[-800:]
