@@ -110,4 +110,5 @@ def test_a_car_log_replays_bit_exact(tmp_path):
     p = subprocess.run([sys.executable, "-m", "abs_node.cli", "replay", str(res.log_path), "--config", str(tmp_path / "run" / "abs_node.yaml")],
                        capture_output=True, text=True, timeout=300)
     assert p.returncode == 0, p.stderr[-1500:]
-    assert "AGREE" in p.stderr and "bit-exact yes" in p.stderr, p.stderr[-800:]
+    out = p.stdout + p.stderr
+    assert "AGREE" in out and "bit-exact yes" in out, out[-800:]
