@@ -156,8 +156,9 @@ def _orifice(dp: float, laminar: float) -> float:
 
 
 @jit
-def _tyre(Q: np.ndarray, base: int, v: float, w: float) -> tuple:
-    """Force on the wheel (forward positive), dF/dv, dF/dw (stabilising part), slip s, mu."""
+def tyre_force(Q: np.ndarray, base: int, n: float, v: float, w: float) -> tuple:
+    """Force on the wheel (forward positive) under the normal load ``n`` (N) at the road
+    speed ``v``, dF/dv, dF/dw (stabilising part), slip s, mu."""
     r = Q[base + QW_R]
     wr = w * r
     if v >= wr:
@@ -180,165 +181,229 @@ def _tyre(Q: np.ndarray, base: int, v: float, w: float) -> tuple:
     dmu = _dmu(model, p1, p2, p3, p4, sa)
     if dmu < 0.0:
         dmu = 0.0  # beyond the peak the slip mode is unstable: leave it explicit
-    n = Q[base + QW_N_LOAD]
     mu_signed = mu if s >= 0.0 else -mu
     return n * mu_signed, n * dmu * ds_dv, n * dmu * ds_dw, s, mu_signed
+
+
+# ---- per-wheel kernel pieces, shared with vehicle_core.py -----------------------
+# A kernel's state layout: the index of wheel 0's entry in S of each per-wheel
+# quantity (wheel i at index + i) and of the energy totals, as a tuple in this order.
+LAYOUT = (W, TH, P, SI, SO, NEXT_EDGE, TOOTH, N_EDGES, T_EDGE, MU, SLIP, TB, LOCKED, E_BRAKE, E_VISC, E_DRIVE)
+
+
+@jit
+def wheel_hydraulics(S: np.ndarray, Q: np.ndarray, C: np.ndarray, lay: tuple, i: int, t: float, h: float, supply_in: float) -> float:
+    """One sub-step of wheel ``i``'s valves and caliper from its supply pressure (bar):
+    the PWM solenoid valves with orifice flow, or the pressure-rate model; returns the
+    brake torque, N m."""
+    _w, _th, p_, si_, so_, _ne, _to, _n, _te, _mu1, _sl, _tb, _lk, _eb, _ev, _ed = lay
+    c = 3 * i
+    qb = QW + i * QW_N
+    pres = Q[Q_PRES]
+    lam = Q[Q_LAMINAR]
+    pwm_t = Q[Q_PWM_T]
+    valve_a = Q[Q_VALVE_ALPHA]
+    rate_model = Q[Q_ACT_MODEL] > 0.5
+    if C[c + C_PASSIVE] > 0.5:
+        u_in = 1.0
+        u_out = 0.0
+    elif rate_model:  # the duty acts as a continuous rate command (no PWM ripple)
+        u_in = C[c + C_APPLY]
+        u_out = C[c + C_RELEASE]
+    else:
+        u_in = (_cum_on(t + h, C[c + C_APPLY], pwm_t) - _cum_on(t, C[c + C_APPLY], pwm_t)) / h
+        u_out = (_cum_on(t + h, C[c + C_RELEASE], pwm_t) - _cum_on(t, C[c + C_RELEASE], pwm_t)) / h
+    S[si_ + i] += (u_in - S[si_ + i]) * valve_a
+    S[so_ + i] += (u_out - S[so_ + i]) * valve_a
+    p = S[p_ + i]
+    supply = supply_in
+    if C[c + C_PASSIVE] < 0.5 and Q[Q_PUMP] > supply:
+        supply = Q[Q_PUMP]  # the active valve block connects the pump (traction control)
+    if rate_model:
+        # pressure-rate hydraulics: dp/dt = rate_apply * inlet - rate_release * outlet,
+        # never above the supply (the master cylinder or the pump); above it (pedal
+        # released) the pressure follows the supply down at the release rate
+        inc = h * Q[qb + QW_RATE_APPLY] * S[si_ + i]
+        if p + inc > supply:
+            inc = supply - p if supply > p else 0.0
+        p += inc - h * Q[qb + QW_RATE_RELEASE] * S[so_ + i]
+        if p > supply:
+            p = max(supply, p - h * Q[qb + QW_RATE_RELEASE])
+    else:
+        q = Q[Q_K_APPLY] * S[si_ + i] * _orifice(supply - p, lam)
+        if p > supply:
+            q -= Q[Q_K_CHECK] * _orifice(p - supply, lam)
+        if p > pres:
+            q -= Q[Q_K_RELEASE] * S[so_ + i] * _orifice(p - pres, lam)
+        p += h * q
+    if p < pres:
+        p = pres
+    S[p_ + i] = p
+    return Q[qb + QW_KB] * (p - pres)
+
+
+@jit
+def drag_force(Q: np.ndarray, v: float) -> tuple:
+    """Drag (N) at the speed ``v`` and its derivative."""
+    drag = 0.0
+    ddrag = 0.0
+    if v > 0.0:
+        drag = Q[Q_DRAG0] + Q[Q_DRAG2] * v * v
+        ddrag = 2.0 * Q[Q_DRAG2] * v
+    return drag, ddrag
+
+
+@jit
+def wheel_tyre(S: np.ndarray, Q: np.ndarray, lay: tuple, i: int, n: float, v: float, tb: float) -> tuple:
+    """Wheel ``i``'s tyre force under the load ``n`` at the road speed ``v`` (its mu and
+    slip stored in S) and the stiction lock: returns the force, dF/dv, dF/dw, the
+    locked flag and the net torque on the wheel."""
+    w_, _th, _p, _si, _so, _ne, _to, _n, _te, mu_, slip_, _tb, _lk, _eb, _ev, _ed = lay
+    base = QW + i * QW_N
+    w = S[w_ + i]
+    f, fv, fw, s, mu_s = tyre_force(Q, base, n, v, w)
+    S[mu_ + i] = mu_s
+    S[slip_ + i] = -s
+    torque = Q[base + QW_R] * f + Q[base + QW_DRIVE] - Q[base + QW_C] * w
+    if w <= 0.0 and torque <= tb and torque >= -tb:
+        return f, fv, fw, 1.0, 0.0  # stiction: the brake holds the wheel
+    return f, fv, fw, 0.0, torque - tb
+
+
+@jit
+def wheel_implicit(Q: np.ndarray, i: int, dfv: float, dfw: float, tq: float, m: float, h: float) -> tuple:
+    """A free wheel's part of the linearly implicit Euler step: its diagonal term d_i,
+    its coupling a_iv, its explicit increment dw0 and what it adds to the speed
+    equation's numerator and takes from its denominator."""
+    base = QW + i * QW_N
+    r = Q[base + QW_R]
+    j = Q[base + QW_J]
+    a_ii = (r * dfw - Q[base + QW_C]) / j
+    d_i = 1.0 - h * a_ii
+    a_iv = r * dfv / j
+    a_vi = -dfw / m
+    dw0 = h * tq / j
+    return d_i, a_iv, dw0, h * a_vi * dw0 / d_i, h * a_vi * h * a_iv / d_i
+
+
+@jit
+def implicit_step(Q: np.ndarray, locked: np.ndarray, dFv: np.ndarray, dFw: np.ndarray, tq: np.ndarray,
+                  dw0: np.ndarray, a_iv: np.ndarray, d_i: np.ndarray, m: float, h: float, hold: bool,
+                  v: float, f_v: float, a_vv: float) -> tuple:
+    """The linearly implicit Euler step of the speed ``v`` (explicit rate ``f_v``, its own
+    Jacobian ``a_vv``) coupled with the free wheels (``wheel_implicit``, whose terms it
+    leaves in ``dw0``, ``a_iv`` and ``d_i``); held (``hold``), the speed does not change.
+    Returns the new speed, never negative, and its change."""
+    den = 1.0 - h * a_vv
+    num = h * f_v
+    for i in range(locked.shape[0]):
+        dw0[i] = 0.0
+        a_iv[i] = 0.0
+        d_i[i] = 1.0
+        if locked[i] > 0.5:
+            continue
+        d_i[i], a_iv[i], dw0[i], dnum, dden = wheel_implicit(Q, i, dFv[i], dFw[i], tq[i], m, h)
+        num += dnum
+        den -= dden
+    dv = 0.0 if hold else num / den
+    v_new = v + dv
+    if v_new < 0.0:
+        v_new = 0.0
+    return v_new, v_new - v
+
+
+@jit
+def wheel_speed_new(w: float, locked: float, dw0: float, a_iv: float, d_i: float, dv: float, h: float) -> float:
+    """The wheel's speed after the sub-step (0 while locked, never negative)."""
+    if locked > 0.5:
+        return 0.0
+    w_new = w + (dw0 + h * a_iv * dv) / d_i
+    if w_new < 0.0:
+        w_new = 0.0
+    return w_new
+
+
+@jit
+def wheel_close(S: np.ndarray, Q: np.ndarray, pitch: np.ndarray, lay: tuple, i: int, tb: float, locked: float,
+                w_new: float, w_mid: float, t: float, h: float) -> None:
+    """Store wheel ``i``'s new speed, brake torque and lock, its brake, viscous and drive
+    energy over the sub-step, and the teeth passing its pick-up."""
+    w_, th_, _p, _si, _so, ne_, to_, n_, te_, _mu1, _sl, tb_, lk_, eb_, ev_, ed_ = lay
+    base = QW + i * QW_N
+    S[eb_] += tb * w_mid * h
+    S[ev_] += Q[base + QW_C] * w_mid * w_mid * h
+    S[ed_] += Q[base + QW_DRIVE] * w_mid * h
+    S[w_ + i] = w_new
+    S[tb_ + i] = tb
+    S[lk_ + i] = locked
+    # teeth passing the pick-up
+    teeth = pitch.shape[1]
+    th0 = S[th_ + i]
+    th1 = th0 + w_mid * h
+    S[th_ + i] = th1
+    while th1 >= S[ne_ + i]:
+        frac = (S[ne_ + i] - th0) / (th1 - th0) if th1 > th0 else 1.0
+        S[te_ + i] = t + frac * h
+        S[n_ + i] += 1.0
+        k = int(S[to_ + i])
+        S[ne_ + i] += pitch[i, k]
+        S[to_ + i] = float((k + 1) % teeth)
+
+
+@jit
+def accelerometer(S: np.ndarray, acc_i: int, acc_f: int, acc_sum: int, acc_n: int, acc: float, acc_a: float) -> None:
+    """The sub-step's acceleration through the accelerometer's lag, summed for its reading."""
+    S[acc_i] = acc
+    S[acc_f] += (acc - S[acc_f]) * acc_a
+    S[acc_sum] += S[acc_f]
+    S[acc_n] += 1.0
 
 
 @jit
 def advance(S: np.ndarray, Q: np.ndarray, C: np.ndarray, pitch: np.ndarray, n: int, h: float) -> None:
     """Integrate ``n`` sub-steps of ``h`` seconds in place."""
     m = Q[Q_M]
-    valve_a = Q[Q_VALVE_ALPHA]
     acc_a = Q[Q_ACC_ALPHA]
-    lam = Q[Q_LAMINAR]
-    pres = Q[Q_PRES]
-    pwm_t = Q[Q_PWM_T]
-    rate_model = Q[Q_ACT_MODEL] > 0.5
-    teeth = pitch.shape[1]
     F = np.zeros(2)
     dFv = np.zeros(2)
     dFw = np.zeros(2)
     tq = np.zeros(2)
     locked = np.zeros(2)
     tb = np.zeros(2)
+    dw0 = np.zeros(2)
+    a_iv = np.zeros(2)
+    d_i = np.zeros(2)
     for _ in range(n):
         t = S[T]
         pmc = pedal_pressure(Q, t)
         S[PMC] = pmc
         # -- valves and hydraulics (explicit)
         for i in range(2):
-            c = 3 * i
-            if C[c + C_PASSIVE] > 0.5:
-                u_in = 1.0
-                u_out = 0.0
-            elif rate_model:  # the duty acts as a continuous rate command (no PWM ripple)
-                u_in = C[c + C_APPLY]
-                u_out = C[c + C_RELEASE]
-            else:
-                u_in = (_cum_on(t + h, C[c + C_APPLY], pwm_t) - _cum_on(t, C[c + C_APPLY], pwm_t)) / h
-                u_out = (_cum_on(t + h, C[c + C_RELEASE], pwm_t) - _cum_on(t, C[c + C_RELEASE], pwm_t)) / h
-            S[SI + i] += (u_in - S[SI + i]) * valve_a
-            S[SO + i] += (u_out - S[SO + i]) * valve_a
-            p = S[P + i]
-            supply = pmc
-            if C[c + C_PASSIVE] < 0.5 and Q[Q_PUMP] > pmc:
-                supply = Q[Q_PUMP]  # the active valve block connects the pump (traction control)
-            if rate_model:
-                # pressure-rate hydraulics: dp/dt = rate_apply * inlet - rate_release * outlet,
-                # never above the supply (the master cylinder or the pump); above it (pedal
-                # released) the pressure follows the supply down at the release rate
-                qb = QW + i * QW_N
-                inc = h * Q[qb + QW_RATE_APPLY] * S[SI + i]
-                if p + inc > supply:
-                    inc = supply - p if supply > p else 0.0
-                p += inc - h * Q[qb + QW_RATE_RELEASE] * S[SO + i]
-                if p > supply:
-                    p = max(supply, p - h * Q[qb + QW_RATE_RELEASE])
-            else:
-                q = Q[Q_K_APPLY] * S[SI + i] * _orifice(supply - p, lam)
-                if p > supply:
-                    q -= Q[Q_K_CHECK] * _orifice(p - supply, lam)
-                if p > pres:
-                    q -= Q[Q_K_RELEASE] * S[SO + i] * _orifice(p - pres, lam)
-                p += h * q
-            if p < pres:
-                p = pres
-            S[P + i] = p
-            tb[i] = Q[QW + i * QW_N + QW_KB] * (p - pres)
+            tb[i] = wheel_hydraulics(S, Q, C, LAYOUT, i, t, h, pmc)
         # -- tyres, wheels and drum (linearly implicit Euler)
         v = S[V]
         hold = t < Q[Q_HOLD_UNTIL]
-        drag = 0.0
-        ddrag = 0.0
-        if v > 0.0:
-            drag = Q[Q_DRAG0] + Q[Q_DRAG2] * v * v
-            ddrag = 2.0 * Q[Q_DRAG2] * v
+        drag, ddrag = drag_force(Q, v)
         f_v = -drag / m
         a_vv = -ddrag / m
         for i in range(2):
-            base = QW + i * QW_N
-            w = S[W + i]
-            r = Q[base + QW_R]
-            j = Q[base + QW_J]
-            cv = Q[base + QW_C]
-            f, fv, fw, s, mu_s = _tyre(Q, base, v, w)
+            f, fv, fw, locked[i], tq[i] = wheel_tyre(S, Q, LAYOUT, i, Q[QW + i * QW_N + QW_N_LOAD], v, tb[i])
             F[i] = f
             dFv[i] = fv
             dFw[i] = fw
-            S[MU + i] = mu_s
-            S[SLIP + i] = -s
-            drive = Q[base + QW_DRIVE]
-            torque = r * f + drive - cv * w
-            if w <= 0.0 and torque <= tb[i] and torque >= -tb[i]:
-                locked[i] = 1.0  # stiction: the brake holds the wheel
-                tq[i] = 0.0
-            else:
-                locked[i] = 0.0
-                tq[i] = torque - tb[i]
             f_v -= f / m
             a_vv -= fv / m
-        hf_v = h * f_v
-        den = 1.0 - h * a_vv
-        num = hf_v
-        dw0 = np.zeros(2)
-        a_iv = np.zeros(2)
-        d_i = np.zeros(2)
-        for i in range(2):
-            if locked[i] > 0.5:
-                continue
-            base = QW + i * QW_N
-            r = Q[base + QW_R]
-            j = Q[base + QW_J]
-            a_ii = (r * dFw[i] - Q[base + QW_C]) / j
-            d_i[i] = 1.0 - h * a_ii
-            a_iv[i] = r * dFv[i] / j
-            a_vi = -dFw[i] / m
-            dw0[i] = h * tq[i] / j
-            num += h * a_vi * dw0[i] / d_i[i]
-            den -= h * a_vi * h * a_iv[i] / d_i[i]
-        dv = 0.0 if hold else num / den
-        v_new = v + dv
-        if v_new < 0.0:
-            v_new = 0.0
-        dv = v_new - v
+        v_new, dv = implicit_step(Q, locked, dFv, dFw, tq, dw0, a_iv, d_i, m, h, hold, v, f_v, a_vv)
         if hold:
             S[E_DYNO] += -(f_v * m) * v * h  # the dyno cancels every force on the drum
         for i in range(2):
-            base = QW + i * QW_N
             w = S[W + i]
-            if locked[i] > 0.5:
-                w_new = 0.0
-            else:
-                w_new = w + (dw0[i] + h * a_iv[i] * dv) / d_i[i]
-                if w_new < 0.0:
-                    w_new = 0.0
+            w_new = wheel_speed_new(w, locked[i], dw0[i], a_iv[i], d_i[i], dv, h)
             w_mid = 0.5 * (w + w_new)
-            r = Q[base + QW_R]
-            S[E_BRAKE] += tb[i] * w_mid * h
-            S[E_SLIP] += F[i] * (0.5 * (v + v_new) - w_mid * r) * h
-            S[E_VISC] += Q[base + QW_C] * w_mid * w_mid * h
-            S[E_DRIVE] += Q[base + QW_DRIVE] * w_mid * h
-            S[W + i] = w_new
-            S[TB + i] = tb[i]
-            S[LOCKED + i] = locked[i]
-            # teeth passing the pick-up
-            th0 = S[TH + i]
-            th1 = th0 + w_mid * h
-            S[TH + i] = th1
-            while th1 >= S[NEXT_EDGE + i]:
-                frac = (S[NEXT_EDGE + i] - th0) / (th1 - th0) if th1 > th0 else 1.0
-                S[T_EDGE + i] = t + frac * h
-                S[N_EDGES + i] += 1.0
-                k = int(S[TOOTH + i])
-                S[NEXT_EDGE + i] += pitch[i, k]
-                S[TOOTH + i] = float((k + 1) % teeth)
+            S[E_SLIP] += F[i] * (0.5 * (v + v_new) - w_mid * Q[QW + i * QW_N + QW_R]) * h
+            wheel_close(S, Q, pitch, LAYOUT, i, tb[i], locked[i], w_new, w_mid, t, h)
         S[E_DRAG] += drag * 0.5 * (v + v_new) * h
-        acc = dv / h
-        S[ACC] = acc
-        S[ACC_F] += (acc - S[ACC_F]) * acc_a
-        S[ACC_SUM] += S[ACC_F]
-        S[ACC_N] += 1.0
+        accelerometer(S, ACC, ACC_F, ACC_SUM, ACC_N, dv / h, acc_a)
         S[V] = v_new
         S[X] += 0.5 * (v + v_new) * h
         S[T] = t + h

@@ -32,8 +32,9 @@ the car's longitudinal force is -F_i.
   Explicit (its time constants are tens of ms). Below the minimum speed v and r
   are scaled down with u to the stop (the energy they lose counted in E_LAT).
 
-Written in the subset numba compiles, like ``core.py`` (whose pedal, PWM, orifice
-and friction helpers it calls; the hydraulics and tyre arithmetic are the same).
+Written in the subset numba compiles, like ``core.py`` (whose pedal, hydraulics,
+tyre, stiction, implicit-step and tooth-counting pieces it calls with its own
+state layout, ``LAYOUT``).
 """
 
 from __future__ import annotations
@@ -43,7 +44,17 @@ import math
 import numpy as np
 
 from . import core
-from .core import _cum_on, _dmu, _mu, _orifice, jit, pedal_pressure
+from .core import (
+    accelerometer,
+    drag_force,
+    implicit_step,
+    jit,
+    pedal_pressure,
+    wheel_close,
+    wheel_hydraulics,
+    wheel_speed_new,
+    wheel_tyre,
+)
 
 JIT = core.JIT
 NW = 4
@@ -89,6 +100,8 @@ E_DRIVE = E_DRAG + 1  # supplied by drive torques
 E_ENGINE = E_DRIVE + 1  # supplied while the engine held the speed
 E_LAT = E_ENGINE + 1  # dissipated by lateral tyre slip
 NS = E_LAT + 1
+# the per-wheel layout core.py's wheel pieces take (core.LAYOUT's order)
+LAYOUT = (W, TH, P, SI, SO, NEXT_EDGE, TOOTH, N_EDGES, T_EDGE, MU, SLIP, TB, LOCKED, E_BRAKE, E_VISC, E_DRIVE)
 
 # ---- parameters Q (shared indices with core.py where the meaning is the same) --
 Q_M = core.Q_M  # vehicle mass, kg
@@ -148,81 +161,6 @@ def proportioned(Q: np.ndarray, pmc: float) -> float:
 
 
 @jit
-def _tyre(Q: np.ndarray, base: int, n: float, v: float, w: float) -> tuple:
-    """core._tyre with the normal load ``n`` (N) given: force on the wheel, dF/dv, dF/dw, slip, mu."""
-    r = Q[base + QW_R]
-    wr = w * r
-    if v >= wr:
-        if v <= 1e-9:
-            return 0.0, 0.0, 0.0, 0.0, 0.0
-        s = (v - wr) / v
-        ds_dv = wr / (v * v)
-        ds_dw = -r / v
-    else:
-        s = (v - wr) / wr
-        ds_dv = 1.0 / wr
-        ds_dw = -v / (w * w * r)
-    sa = abs(s)
-    model = int(Q[base + QW_MODEL])
-    p1 = Q[base + QW_P1]
-    p2 = Q[base + QW_P1 + 1]
-    p3 = Q[base + QW_P1 + 2]
-    p4 = Q[base + QW_P1 + 3]
-    mu = _mu(model, p1, p2, p3, p4, sa)
-    dmu = _dmu(model, p1, p2, p3, p4, sa)
-    if dmu < 0.0:
-        dmu = 0.0
-    mu_signed = mu if s >= 0.0 else -mu
-    return n * mu_signed, n * dmu * ds_dv, n * dmu * ds_dw, s, mu_signed
-
-
-@jit
-def _hydraulics(S: np.ndarray, Q: np.ndarray, C: np.ndarray, i: int, t: float, h: float, supply_in: float) -> float:
-    """One sub-step of wheel ``i``'s valves and caliper (core.py's model) from its supply
-    pressure (bar); returns the brake torque, N m."""
-    c = 3 * i
-    qb = QW + i * QW_N
-    pres = Q[Q_PRES]
-    lam = Q[Q_LAMINAR]
-    pwm_t = Q[Q_PWM_T]
-    valve_a = Q[Q_VALVE_ALPHA]
-    rate_model = Q[Q_ACT_MODEL] > 0.5
-    if C[c + C_PASSIVE] > 0.5:
-        u_in = 1.0
-        u_out = 0.0
-    elif rate_model:
-        u_in = C[c + C_APPLY]
-        u_out = C[c + C_RELEASE]
-    else:
-        u_in = (_cum_on(t + h, C[c + C_APPLY], pwm_t) - _cum_on(t, C[c + C_APPLY], pwm_t)) / h
-        u_out = (_cum_on(t + h, C[c + C_RELEASE], pwm_t) - _cum_on(t, C[c + C_RELEASE], pwm_t)) / h
-    S[SI + i] += (u_in - S[SI + i]) * valve_a
-    S[SO + i] += (u_out - S[SO + i]) * valve_a
-    p = S[P + i]
-    supply = supply_in
-    if C[c + C_PASSIVE] < 0.5 and Q[Q_PUMP] > supply:
-        supply = Q[Q_PUMP]
-    if rate_model:
-        inc = h * Q[qb + QW_RATE_APPLY] * S[SI + i]
-        if p + inc > supply:
-            inc = supply - p if supply > p else 0.0
-        p += inc - h * Q[qb + QW_RATE_RELEASE] * S[SO + i]
-        if p > supply:
-            p = max(supply, p - h * Q[qb + QW_RATE_RELEASE])
-    else:
-        q = Q[Q_K_APPLY] * S[SI + i] * _orifice(supply - p, lam)
-        if p > supply:
-            q -= Q[Q_K_CHECK] * _orifice(p - supply, lam)
-        if p > pres:
-            q -= Q[Q_K_RELEASE] * S[SO + i] * _orifice(p - pres, lam)
-        p += h * q
-    if p < pres:
-        p = pres
-    S[P + i] = p
-    return Q[qb + QW_KB] * (p - pres)
-
-
-@jit
 def lateral_share(Q: np.ndarray, base: int, f: float, n: float, s: float) -> float:
     """Share 0..1 of a tyre's cornering stiffness left by its longitudinal force ``f`` (N)
     under the load ``n`` (N) at slip ``s``: sqrt(1 - (f/(mu_peak n))^2) below the peak
@@ -249,7 +187,6 @@ def advance(S: np.ndarray, Q: np.ndarray, C: np.ndarray, pitch: np.ndarray, n: i
     iz = Q[Q_IZ]
     yaw_on = Q[Q_YAW] > 0.5
     vmin = Q[Q_VMIN]
-    teeth = pitch.shape[1]
     F = np.zeros(NW)
     dFv = np.zeros(NW)
     dFw = np.zeros(NW)
@@ -269,7 +206,7 @@ def advance(S: np.ndarray, Q: np.ndarray, C: np.ndarray, pitch: np.ndarray, n: i
         S[PREAR] = prear
         # -- valves and hydraulics (explicit)
         for i in range(NW):
-            tb[i] = _hydraulics(S, Q, C, i, t, h, pmc if i < 2 else prear)
+            tb[i] = wheel_hydraulics(S, Q, C, LAYOUT, i, t, h, pmc if i < 2 else prear)
         # -- normal loads: static plus the pitch transfer of the last sub-step's acceleration
         dz = m * S[ACC] * Q[Q_H] / (2.0 * wb)
         fzf = Q[Q_FZ0_F] - dz
@@ -283,95 +220,35 @@ def advance(S: np.ndarray, Q: np.ndarray, C: np.ndarray, pitch: np.ndarray, n: i
         vy = S[VY]
         r_yaw = S[R]
         hold = t < Q[Q_HOLD_UNTIL]
-        drag = 0.0
-        ddrag = 0.0
-        if u > 0.0:
-            drag = Q[Q_DRAG0] + Q[Q_DRAG2] * u * u
-            ddrag = 2.0 * Q[Q_DRAG2] * u
+        drag, ddrag = drag_force(Q, u)
         lateral = yaw_on and not hold and u > vmin  # the single-track model runs this sub-step
         f_v = -drag / m
         if lateral:
             f_v += vy * r_yaw  # the body frame turns: m u' = ... + m v r
         a_vv = -ddrag / m
         for i in range(NW):
-            base = QW + i * QW_N
             fz[i] = fzf if i < 2 else fzr
-            w = S[W + i]
-            r = Q[base + QW_R]
             v_i = u - SIDE[i] * half_track * r_yaw if lateral else u
             if v_i < 0.0:
                 v_i = 0.0
             vx[i] = v_i
-            f, fv, fw, s, mu_s = _tyre(Q, base, fz[i], v_i, w)
+            f, fv, fw, locked[i], tq[i] = wheel_tyre(S, Q, LAYOUT, i, fz[i], v_i, tb[i])
             F[i] = f
             dFv[i] = fv
             dFw[i] = fw
-            S[MU + i] = mu_s
-            S[SLIP + i] = -s
             S[FZ + i] = fz[i]
             S[FX + i] = -f
-            torque = r * f + Q[base + QW_DRIVE] - Q[base + QW_C] * w
-            if w <= 0.0 and torque <= tb[i] and torque >= -tb[i]:
-                locked[i] = 1.0  # stiction: the brake holds the wheel
-                tq[i] = 0.0
-            else:
-                locked[i] = 0.0
-                tq[i] = torque - tb[i]
             f_v -= f / m
             a_vv -= fv / m
-        den = 1.0 - h * a_vv
-        num = h * f_v
-        for i in range(NW):
-            dw0[i] = 0.0
-            a_iv[i] = 0.0
-            d_i[i] = 1.0
-            if locked[i] > 0.5:
-                continue
-            base = QW + i * QW_N
-            r = Q[base + QW_R]
-            j = Q[base + QW_J]
-            a_ii = (r * dFw[i] - Q[base + QW_C]) / j
-            d_i[i] = 1.0 - h * a_ii
-            a_iv[i] = r * dFv[i] / j
-            a_vi = -dFw[i] / m
-            dw0[i] = h * tq[i] / j
-            num += h * a_vi * dw0[i] / d_i[i]
-            den -= h * a_vi * h * a_iv[i] / d_i[i]
-        du = 0.0 if hold else num / den
-        u_new = u + du
-        if u_new < 0.0:
-            u_new = 0.0
-        du = u_new - u
+        u_new, du = implicit_step(Q, locked, dFv, dFw, tq, dw0, a_iv, d_i, m, h, hold, u, f_v, a_vv)
         if hold:
             S[E_ENGINE] += -f_v * m * u * h  # the engine cancels the longitudinal forces
         for i in range(NW):
-            base = QW + i * QW_N
             w = S[W + i]
-            if locked[i] > 0.5:
-                w_new = 0.0
-            else:
-                w_new = w + (dw0[i] + h * a_iv[i] * du) / d_i[i]
-                if w_new < 0.0:
-                    w_new = 0.0
+            w_new = wheel_speed_new(w, locked[i], dw0[i], a_iv[i], d_i[i], du, h)
             w_mid = 0.5 * (w + w_new)
-            r = Q[base + QW_R]
-            S[E_BRAKE] += tb[i] * w_mid * h
-            S[E_SLIP] += F[i] * (vx[i] + 0.5 * du - w_mid * r) * h
-            S[E_VISC] += Q[base + QW_C] * w_mid * w_mid * h
-            S[E_DRIVE] += Q[base + QW_DRIVE] * w_mid * h
-            S[W + i] = w_new
-            S[TB + i] = tb[i]
-            S[LOCKED + i] = locked[i]
-            th0 = S[TH + i]
-            th1 = th0 + w_mid * h
-            S[TH + i] = th1
-            while th1 >= S[NEXT_EDGE + i]:
-                frac = (S[NEXT_EDGE + i] - th0) / (th1 - th0) if th1 > th0 else 1.0
-                S[T_EDGE + i] = t + frac * h
-                S[N_EDGES + i] += 1.0
-                k = int(S[TOOTH + i])
-                S[NEXT_EDGE + i] += pitch[i, k]
-                S[TOOTH + i] = float((k + 1) % teeth)
+            S[E_SLIP] += F[i] * (vx[i] + 0.5 * du - w_mid * Q[QW + i * QW_N + QW_R]) * h
+            wheel_close(S, Q, pitch, LAYOUT, i, tb[i], locked[i], w_new, w_mid, t, h)
         S[E_DRAG] += drag * 0.5 * (u + u_new) * h
         # -- lateral velocity and yaw (explicit), on the sub-step's tyre forces
         fyf = 0.0
@@ -408,10 +285,7 @@ def advance(S: np.ndarray, Q: np.ndarray, C: np.ndarray, pitch: np.ndarray, n: i
         acc = du / h - (vy * r_yaw if lateral else 0.0)  # the body-fixed accelerometer: the specific force along x
         if hold:
             acc = 0.0
-        S[ACC] = acc
-        S[ACC_F] += (acc - S[ACC_F]) * acc_a
-        S[ACC_SUM] += S[ACC_F]
-        S[ACC_N] += 1.0
+        accelerometer(S, ACC, ACC_F, ACC_SUM, ACC_N, acc, acc_a)
         S[V] = u_new
         S[X] += 0.5 * (u + u_new) * h
         S[T] = t + h
