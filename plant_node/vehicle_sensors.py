@@ -7,66 +7,20 @@ names one wheel (front_left ...), an axle (front, rear) or a side (left, right).
 
 from __future__ import annotations
 
-import math
-
 from . import vehicle_core as vc
-from .sensors import G, _WheelSensor
-from .vehicle import SUFFIX, WHEELS4, VehicleCell, names_wheel
+from .sensors import Sensors
+from .vehicle import SUFFIX, WHEELS4, names_wheel
 
 
-class VehicleSensors:
-    """The readings of one car's sensors, named as abs_vehicle.dbc's signals."""
+class VehicleSensors(Sensors):
+    """The readings of one car's sensors, named as abs_vehicle.dbc's signals (the wheel
+    speeds and the accelerometer as the test cell's, ``Sensors``, on the car's state)."""
 
-    def __init__(self, cell: VehicleCell) -> None:
-        self.cell = cell
-        pitch = 2.0 * math.pi / cell.edges_per_rev
-        self.wheels = [_WheelSensor(pitch_nominal=pitch, omega=float(cell.S[vc.W + i])) for i in range(4)]
-        self.accel_frozen: float | None = None
+    K = vc
+    WHEELS = WHEELS4
 
     def _hit(self, kind: str, wheel: str) -> list:
         return [f for f in self.cell.faults(kind) if names_wheel(f.wheel, wheel)]
-
-    def _wheel_speed(self, i: int) -> tuple[float, int]:
-        """As the test cell's (``Sensors._wheel_speed``), for wheel ``i`` of the car."""
-        c = self.cell
-        cfg = c.plant.sensors.wheel_speed
-        sen = self.wheels[i]
-        t = c.cycle_time
-        n = int(c.S[vc.N_EDGES + i])
-        c.S[vc.N_EDGES + i] = 0.0
-        wheel = WHEELS4[i]
-        dead = bool(self._hit("wheel_dropout", wheel))
-        if dead:
-            n = 0
-        if cfg.model != "toothed":
-            sen.omega = 0.0 if dead else float(c.S[vc.W + i])
-            if cfg.model == "noisy" and cfg.noise_rad_s_rms > 0 and not dead:
-                sen.omega += c.gauss() * cfg.noise_rad_s_rms
-        elif n > 0:
-            t_last = float(c.S[vc.T_EDGE + i])
-            if cfg.jitter_us > 0:
-                t_last += c.gauss() * cfg.jitter_us * 1e-6
-            dt_edges = t_last - sen.t_ref
-            if dt_edges > 1e-6:
-                sen.omega = n * sen.pitch_nominal / dt_edges
-            sen.t_ref = t_last
-        else:
-            since = t - sen.t_ref
-            if since > 0.1:
-                sen.omega = 0.0
-            elif since > 0:
-                sen.omega = min(sen.omega, sen.pitch_nominal / since)
-        omega = sen.omega
-        if self._hit("wheel_stuck", wheel):
-            if sen.frozen is None:
-                sen.frozen = omega
-            omega = sen.frozen
-        else:
-            sen.frozen = None
-        for f in self._hit("wheel_spike", wheel):
-            omega += f.value
-        qual = 1 if self._hit("wheel_quality", wheel) else 0
-        return max(0.0, omega), qual
 
     def wheel_speeds(self) -> dict[str, float]:
         out: dict[str, float] = {}
@@ -79,25 +33,7 @@ class VehicleSensors:
 
     def vehicle_motion(self) -> dict[str, float]:
         c = self.cell
-        ac = c.plant.sensors.accel
-        n = c.S[vc.ACC_N]
-        a_mean = float(c.S[vc.ACC_SUM] / n) if n > 0 else float(c.S[vc.ACC_F])
-        c.S[vc.ACC_SUM] = 0.0
-        c.S[vc.ACC_N] = 0.0
-        a = a_mean / G + ac.bias_g
-        for f in c.faults("accel_bias_jump"):
-            a += f.value
-        if ac.noise_g_rms > 0:
-            a += c.gauss() * ac.noise_g_rms
-        if ac.resolution_g > 0:
-            a = round(a / ac.resolution_g) * ac.resolution_g
-        a = max(-ac.range_g, min(ac.range_g, a))
-        if c.faults("accel_stuck"):
-            if self.accel_frozen is None:
-                self.accel_frozen = a
-            a = self.accel_frozen
-        else:
-            self.accel_frozen = None
+        a = self._accel_x()
         return {
             "AccelQual": 1 if c.faults("accel_quality") else 0,
             "DrumQual": 1,  # a car has no drum: FAULT
