@@ -147,10 +147,33 @@ class SupervisorConfig:
     recovery: Literal["latched", "auto"] = field("latched", doc="FAULT clears only on restart / pedal release at standstill (latched) or after recovery_s of good input (auto)")
     recovery_s: float = field(1.0, gt=0)
     foreign_sender: Literal["fault", "count"] = field("fault", doc="a frame with one of this node's own IDs that it did not send: FOREIGN_SENDER fault, or only counted")
+    accel_stuck_on: Literal["cycles", "frames"] = field("cycles", doc="the accelerometer's repeats are counted per control cycle (the test cell: a VEHICLE_MOTION frame every cycle) or per new VEHICLE_MOTION frame (a car's accelerometer at 10-50 Hz, its value held between frames)")
+
+
+# ``profile: vehicle``: the defaults for a car's sensors (docs/replay-maps.md, "The vehicle
+# profile"); every key can still be set. The test cell's profile is the dataclasses' defaults.
+VEHICLE_PROFILE: dict[str, Any] = {
+    "dbc": "dbc/abs_vehicle.dbc",  # four channels, FL FR RL RR
+    "period_ms": 10.0,  # a car's wheel-speed frames come every 10-20 ms
+    "deadline_ms": 5.0,
+    "front": {"radius_m": 0.35},
+    "rear": {"radius_m": 0.35, "brake_gain_nm_per_bar": 7.0},
+    "activation": {"antispin": False},  # traction control is the car's (its TCS brake torque is no pedal)
+    # no caliper sensors; a car's accelerometer (10-50 Hz, filtered, pitch and grade in it) is
+    # trusted less against the wheels than the test cell's
+    "estimator": {"pressure_source": "master", "accel_noise_mps2": 0.03},
+    "supervisor": {
+        "accel_stuck_on": "frames",  # a 10-50 Hz accelerometer repeats its value between frames
+        "max_wheel_spread": 0.35,  # launches: driven wheels spin ahead of the others
+    },
+    "wire": {"timeout_cycles": 10.0},  # 100 ms at 10 ms: the jitter of a car's bus (5-42 ms)
+}
+PROFILES = ("testcell", "vehicle")
 
 
 @dataclass(frozen=True)
 class AbsConfig:
+    profile: Literal[PROFILES] = field("testcell", doc="testcell: the defaults below (the test cell's sensors); vehicle: the defaults of VEHICLE_PROFILE for a car's sensors (docs/replay-maps.md)")
     period_ms: float = field(5.0, ge=1, le=100, doc="control period dt")
     clock: Literal["wall", "sim"] = field("wall", doc="wall: monotonic clock, step on WHEEL_SPEEDS; sim: time from SIM_TIME, step at its arrival")
     trigger: str = field("WHEEL_SPEEDS", doc="the cycle's sensor frame")
@@ -203,6 +226,8 @@ def load_abs(path: str | Path | None = None, overrides: dict[str, Any] | None = 
     raw = cfgmod.read_yaml(p) or {}
     if not isinstance(raw, dict):
         raise ConfigError(f"{p}: (top level): expected a mapping")
+    if raw.get("profile") == "vehicle":
+        raw = cfgmod.deep_merge(VEHICLE_PROFILE, raw)
     base = cfgmod.build(AbsConfig, raw, str(p))
     if not overrides:
         return base

@@ -7,24 +7,21 @@ frames) replays with the simulation clock and is reproduced bit for bit by the
 configuration it was recorded with; a real-time log replays on its receive
 timestamps, with the watchdog steps the live loop would have made.
 
-Frames of another vehicle's DBC are translated first by a ``SignalMap``.
+Frames of another vehicle's DBC are translated first (``abs_node.signalmap``).
 """
 
 from __future__ import annotations
 
 import math
 from dataclasses import dataclass, field
-from pathlib import Path
 from typing import Any, Callable, Iterable, Iterator
 
 import can
 
 from abs_common import config as cfgmod
-from abs_common.config import ConfigError
 from abs_common.dbc import Contract
-from abs_common.errors import UserError
 from abs_common.logs import LOCKSTEP_STEP_S
-from abs_common.wire import Codec, Encoder
+from abs_common.wire import Codec
 
 from .config import AbsConfig
 from .loop import Watchdog
@@ -33,96 +30,9 @@ from .node import AbsNode
 SUFFIX = ("_F", "_R")  # the test cell's wheels (a contract's own: Contract.channels)
 
 
-# ------------------------------------------------------------------ signal maps
-
-
-@dataclass(frozen=True)
-class SignalSource:
-    source: str | None = cfgmod.field(None, doc="signal of the foreign message (omit to use value)")
-    scale: float = 1.0
-    offset: float = 0.0
-    value: float | None = cfgmod.field(None, doc="a constant instead of a source signal")
-
-    def __post_init__(self) -> None:
-        if (self.source is None) == (self.value is None):
-            raise ValueError("give exactly one of source and value")
-
-
-@dataclass(frozen=True)
-class MessageMap:
-    message: str = cfgmod.field(doc="message name in the foreign DBC")
-    signals: dict[str, SignalSource] = cfgmod.field(default_factory=dict)
-
-
-@dataclass(frozen=True)
-class SignalMapConfig:
-    """Maps another DBC's frames onto this project's sensor messages."""
-
-    dbc: str = cfgmod.field(doc="the foreign DBC, relative to the map file")
-    period_ms: float = cfgmod.field(10.0, ge=1, le=1000, doc="the foreign wheel-speed frame's cycle (the control period of the replay)")
-    crc: bool = cfgmod.field(False, doc="the foreign frames carry this project's E2E protection")
-    counter: bool = cfgmod.field(False)
-    messages: dict[str, MessageMap] = cfgmod.field(default_factory=dict, doc="this project's message -> the foreign source")
-
-    def __post_init__(self) -> None:
-        needed = {"WHEEL_SPEEDS", "VEHICLE_MOTION", "BRAKE_STATUS"}
-        missing = needed - set(self.messages)
-        if missing:
-            raise ValueError(f"messages: {', '.join(sorted(missing))} not mapped")
-
-
-class SignalMap:
-    """Translation of foreign frames into this project's (protected) sensor frames."""
-
-    def __init__(self, path: str | Path, contract: Contract) -> None:
-        import cantools
-
-        self.path = Path(path)
-        self.cfg = cfgmod.load(SignalMapConfig, self.path)
-        dbc = (self.path.parent / self.cfg.dbc).resolve()
-        try:
-            self.db = cantools.database.load_file(str(dbc), strict=False)
-        except FileNotFoundError:
-            raise ConfigError(f"{self.path}: dbc: {dbc} not found") from None
-        except Exception as exc:  # noqa: BLE001 - cantools' many parse errors
-            raise ConfigError(f"{self.path}: dbc: cannot load {dbc}: {str(exc).splitlines()[0]}") from None
-        self.encoder = Encoder(contract, list(self.cfg.messages))
-        self.routes: dict[int, list[tuple[str, MessageMap, Any]]] = {}
-        for ours, mm in self.cfg.messages.items():
-            spec = contract.message(ours)
-            try:
-                foreign = self.db.get_message_by_name(mm.message)
-            except KeyError:
-                raise ConfigError(f"{self.path}: messages.{ours}.message: no {mm.message!r} in {dbc.name}") from None
-            names = {s.name for s in foreign.signals}
-            for sig, src in mm.signals.items():
-                if sig not in spec.signals:
-                    raise ConfigError(f"{self.path}: messages.{ours}.signals.{sig}: not a signal of {ours}")
-                if src.source is not None and src.source not in names:
-                    raise ConfigError(f"{self.path}: messages.{ours}.signals.{sig}.source: no {src.source!r} in {mm.message}")
-            unmapped = [s for s in spec.payload_signals if s not in mm.signals]
-            if unmapped:
-                raise ConfigError(f"{self.path}: messages.{ours}.signals: {', '.join(unmapped)} not mapped (use value: ...)")
-            self.routes.setdefault(foreign.frame_id, []).append((ours, mm, foreign))
-
-    def translate(self, msg: can.Message) -> list[can.Message]:
-        routes = self.routes.get(msg.arbitration_id)
-        if not routes or msg.is_error_frame or msg.is_remote_frame:
-            return []
-        out = []
-        for ours, mm, foreign in routes:
-            try:
-                vals = foreign.decode(bytes(msg.data), decode_choices=False, allow_truncated=False)
-            except Exception:  # noqa: BLE001 - a damaged foreign frame: skipped (counted by the caller)
-                return []
-            sig = {}
-            for name, src in mm.signals.items():
-                v = src.value if src.value is not None else float(vals[src.source]) * src.scale + src.offset
-                sig[name] = v
-            m = self.encoder.encode(ours, sig, timestamp=msg.timestamp)
-            m.channel = msg.channel
-            out.append(m)
-        return out
+# Frames of another vehicle's DBC: abs_node.signalmap (ForeignMap) makes this project's frames
+# from them before the replay; ``signal_map`` below takes any object with ``translate(msg)``
+# and ``routes`` (frame IDs it reads).
 
 
 # ------------------------------------------------------------------ replay
@@ -198,7 +108,7 @@ def replay(
     messages: Iterable[can.Message],
     cfg: AbsConfig,
     contract: Contract,
-    signal_map: SignalMap | None = None,
+    signal_map: Any = None,
     sim_clock: bool | None = None,
     progress: Callable[[int], None] | None = None,
     status_frames: bool = True,
@@ -354,9 +264,10 @@ def merged_log(
         yield can.Message(timestamp=t, arbitration_id=fid, data=data, is_extended_id=False)
 
 
-def load_map(path: str | None, contract: Contract) -> SignalMap | None:
+def load_map(path: str | None, contract: Contract, cfg: AbsConfig | None = None) -> Any:
+    """The signal map at ``path`` (``abs_node.signalmap.ForeignMap``), None without one."""
     if not path:
         return None
-    if not Path(path).exists():
-        raise UserError(f"{path}: signal map not found", 2)
-    return SignalMap(path, contract)
+    from .signalmap import load_foreign_map
+
+    return load_foreign_map(path, contract, cfg)

@@ -73,6 +73,8 @@ class SupervisorState:
     degraded_since_ns: int | None = None  # a message timeout made the valves passive (DEGRADED) at this time
     faults_seen: dict[str, int] = field(default_factory=dict)
     degraded_seen: dict[str, int] = field(default_factory=dict)  # DEGRADED episodes per code
+    motion_updates: int = -1  # (accel_stuck_on: frames) VEHICLE_MOTION frames taken, ...
+    motion_last_ns: int | None = None  # ... and the last one's arrival
 
     @classmethod
     def of(cls, n: int) -> "SupervisorState":
@@ -177,6 +179,7 @@ class Supervisor:
         self.foreign_sender = s.foreign_sender
         self.commissioning = cfg.controller.law == "commission"
         self.drum_source = cfg.estimator.source == "drum"
+        self.accel_on_frames = s.accel_stuck_on == "frames"
 
     def trip(self, st: SupervisorState, code: str, now_ns: int, wheel: int = 0) -> None:
         if st.state != "FAULT":
@@ -248,8 +251,16 @@ class Supervisor:
         vm = parser.values("VEHICLE_MOTION")
         # (a commissioning run lifts, stops and spins up the wheels on purpose: only the
         # wire and link checks apply there)
+        accel_dt = None  # (accel_stuck_on: cycles) the accelerometer is judged every fresh cycle
+        if self.accel_on_frames:  # only on a new VEHICLE_MOTION frame, over the time since the last
+            ms = parser.state("VEHICLE_MOTION")
+            accel_dt = 0.0
+            if ms.updates != st.motion_updates:
+                if st.motion_last_ns is not None and ms.last_ok_ns is not None and ms.last_ok_ns > st.motion_last_ns:
+                    accel_dt = (ms.last_ok_ns - st.motion_last_ns) / 1e9
+                st.motion_updates, st.motion_last_ns = ms.updates, ms.last_ok_ns
         if code is None and ws and vm and m.complete and not self.commissioning:
-            self._plausibility(st, ws, vm, now_ns, m, v_est, braking, released, accel_bias_mps2)
+            self._plausibility(st, ws, vm, now_ns, m, v_est, braking, released, accel_bias_mps2, accel_dt)
         if st.state == "FAULT":
             self._recover(st, parser, now_ns, v_est, code is None)
 
@@ -264,7 +275,7 @@ class Supervisor:
         else:
             st.state, st.fault, st.fault_wheel = "DEGRADED", code, wheel
 
-    def _plausibility(self, st, ws, vm, now_ns, m, v_est, braking, released, bias) -> None:  # noqa: ANN001
+    def _plausibility(self, st, ws, vm, now_ns, m, v_est, braking, released, bias, accel_dt=None) -> None:  # noqa: ANN001
         bad = [i for i, q in enumerate(self.qual_sigs) if ws.get(q)]
         if bad:
             self.trip(st, "WHEEL_SPEED_QUALITY", now_ns, sum(1 << i for i in bad))
@@ -299,8 +310,9 @@ class Supervisor:
             # throughout; a wheel sensor's noise depends on the speed: its rule only at a steady one)
             # (the brake pressure is no evidence for the accelerometer: on the flat top of a
             # tyre's curve a change of brake torque goes into the wheel, not the tyre force)
-            if self._frozen(st.accel_frozen, a_g, moving and max(omega) > 0.0, steady, dt, a_true,
-                            m.pressure_bar, (), 0.0, speed_scale=0.0, noise_always=True):
+            if (accel_dt is None or accel_dt > 0.0) and self._frozen(
+                    st.accel_frozen, a_g, moving and max(omega) > 0.0, steady, dt if accel_dt is None else accel_dt, a_true,
+                    m.pressure_bar, (), 0.0, speed_scale=0.0, noise_always=True):
                 self.trip(st, "ACCEL_STUCK", now_ns)
         if not any(braking):
             hi = max(rim)

@@ -24,10 +24,15 @@ from ..replay import load_map, merged_log, replay
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
     p = subcommand(sub, "replay", help="re-run the controller on logs (or --to-bus: play a log onto a bus)")
-    p.add_argument("logs", nargs="+", metavar="LOG", help="log files in any format python-can reads (.asc .blf .log .trc .csv .mf4, .gz)")
+    p.add_argument("logs", nargs="*", metavar="LOG", help="log files in any format python-can reads (.asc .blf .log .trc .csv .mf4, .gz)")
     p.add_argument("--config", help="controller YAML (for a bit-exact replay: the run's abs_node.yaml)")
     p.add_argument("--out", help="output directory (replay.json, replay.log: the input with the recomputed controller frames, decoded/*.csv)")
-    p.add_argument("--map", help="signal map YAML for logs that follow another DBC")
+    p.add_argument("--map", help="signal map YAML for logs that follow another DBC (a car's bus; --map-help, docs/replay-maps.md)")
+    p.add_argument("--map-help", action="store_true", help="print the signal map's schema and exit")
+    p.add_argument("--gaps", choices=("bridge", "live"), help="--map: across the capture's gaps bridge the node (default: the map's gaps:) "
+                   "or let it react as live (timeouts, faults)")
+    p.add_argument("--fail-on", action="append", choices=("fault", "activation"), default=[],
+                   help="--map: exit 1 on a fault outside the capture gaps / on any activation (repeatable)")
     p.add_argument("--tolerance", type=_tolerance, default=1.0, help="largest duty difference (percent) that still agrees (default 1)")
     p.add_argument("--bit-exact", action="store_true", help="agree only if every recomputed command equals the logged one byte for byte")
     p.add_argument("--no-compare", action="store_true", help="recompute only (logs without the controller's commands, e.g. a car's): "
@@ -78,15 +83,28 @@ def _out_dirs(out: str | None, logs: list[str]) -> list[Path | None]:
 
 
 def _do(args: argparse.Namespace) -> int:
+    if args.map_help:
+        from ..signalmap import MAP_HELP
+
+        print(MAP_HELP)
+        return 0
+    if not args.logs:
+        raise UserError("replay: give at least one LOG", 2)
     if args.to_bus:
         return _to_bus(args)
+    if (args.gaps or args.fail_on) and not args.map:
+        raise UserError("--gaps and --fail-on are for a foreign log (--map)", 2)
     cfg = load_abs(args.config)
     contract = load_contract(cfg.dbc)  # the config's DBC, as the live node would load it
-    smap = load_map(args.map, contract)
-    if smap is not None and smap.cfg.period_ms != cfg.period_ms:  # the foreign trigger frame sets the period
-        from abs_common import config as cfgmod
+    if args.map:
+        from ..signalmap import load_foreign_map
 
-        cfg = cfgmod.override(cfg, {"period_ms": smap.cfg.period_ms}, f"{args.map}: period_ms")
+        fmap = load_foreign_map(args.map, contract, cfg)
+        worst = 0
+        for path, out in zip(args.logs, _out_dirs(args.out, args.logs)):
+            worst = max(worst, _replay_foreign(Path(path), out, args, cfg, contract, fmap))
+        return worst
+    smap = load_map(args.map, contract)
     worst = 0
     for path, out in zip(args.logs, _out_dirs(args.out, args.logs)):
         worst = max(worst, _replay_one(Path(path), out, args, cfg, contract, smap))
@@ -170,6 +188,69 @@ def _replay_one(path: Path, out: Path | None, args: argparse.Namespace, cfg, con
     return 0 if agree else 1
 
 
+def _replay_foreign(path: Path, out: Path | None, args: argparse.Namespace, cfg, contract, fmap) -> int:  # noqa: ANN001
+    """A log of another vehicle's bus through a signal map: the controller recomputed (nothing
+    to compare), the report of what it did (report.json, report.md, report.png)."""
+    from abs_common.logs import LogStats
+
+    from ..foreign_report import build_report, fail_reasons, run_foreign, summary_line, write_markdown, write_png
+
+    if not path.exists():
+        raise UserError(f"{path}: no such log", 2)
+    stats = LogStats()
+    t0 = time.perf_counter()
+    run = run_foreign(path, cfg, contract, fmap, args.gaps, stats)
+    wall = time.perf_counter() - t0
+    res = run.res
+    if res.frames == 0:
+        raise UserError(f"{path}: the log holds no frames{': ' + stats.read_error if stats.read_error else ''}", 1)
+    res.read_error = stats.read_error
+    rep = build_report(run, contract)
+    rep["log"] = str(path)
+    failure = _failure(res, {"compared": 0}, True)
+    if not failure and not run.frames:
+        failure = f"the map made no frame of the log's {res.frames} frames"
+    if failure and run.trace.frames and not fmap.sources[fmap.trigger].ok_t:
+        failure += f" (no good {fmap.trigger} frame, id 0x{fmap.sources[fmap.trigger].msg.frame_id:X}{', channel ' + fmap.channel if fmap.channel else ''})"
+    gate = fail_reasons(rep, args.fail_on)
+    summary = {
+        "log": str(path),
+        "clock": res.clock,
+        "map": str(fmap.path),
+        "frames": res.frames,
+        "frames_per_s": round(res.frames / wall) if wall > 0 else None,
+        "steps": res.steps,
+        "watchdog_steps": res.watchdog_steps,
+        "recomputed_commands": res.recomputed_commands,
+        "comparison": {"compared": 0, "agree": None},
+        "damage": {"read_error": res.read_error or None, "corrupt_lines": stats.corrupt_lines,
+                   "rejected_by_checks": rep["frames"]["rejected_by_checks"], "time_backwards": res.time_backwards},
+        "failure": failure,
+        "gate": gate,
+        "summary": summary_line(rep),
+    }
+    if out is not None:
+        out.mkdir(parents=True, exist_ok=True)
+        (out / "replay.json").write_text(json.dumps(summary, indent=2) + "\n", encoding="utf-8")
+        slim = {k: v for k, v in rep.items() if k != "series"}
+        (out / "report.json").write_text(json.dumps(slim, indent=1) + "\n", encoding="utf-8")
+        if not failure:
+            write_markdown(rep, out / "report.md")
+            write_png(rep, run, out / "report.png")
+            if not args.no_report:
+                _outputs(out, path, res, contract, None, frames=run.frames)
+    print(f"{path}: {res.frames} frames, {res.steps} control steps ({res.clock} clock, period {run.cfg.period_ms:g} ms, profile {run.cfg.profile}; "
+          "a foreign log: no logged commands to compare); "
+          + summary["summary"] + (f"; {', '.join(f'{k} {v}' for k, v in summary['damage'].items() if v)}" if any(summary["damage"].values()) else ""))
+    if failure:
+        print(f"error: {path}: {failure}", file=sys.stderr)
+        return 1
+    if gate:
+        print(f"error: {path}: --fail-on: {'; '.join(gate)}", file=sys.stderr)
+        return 1
+    return 0
+
+
 def _failure(res, cmp: dict, no_compare: bool) -> str:  # noqa: ANN001 - ReplayResult
     """Why the replay measured too little to pass (empty when it did not)."""
     if res.steps == 0:
@@ -205,7 +286,7 @@ def _line(s: dict, agree: bool | None) -> str:
     return f"{s['log']}: {s['frames']} frames ({s['frames_per_s']} /s), {s['clock']} clock; {verdict}" + (f"; {bad}" if bad else "")
 
 
-def _outputs(out: Path, path: Path, res, contract, smap) -> None:  # noqa: ANN001
+def _outputs(out: Path, path: Path, res, contract, smap, frames: Any = None) -> None:  # noqa: ANN001
     """``replay.log``: the input with the recomputed controller frames in place of the
     logged ones, in candump format (the record of the replay: ``abs-testcell report
     D/replay.log`` gives the test cell's report of it); every decoded message as CSV."""
@@ -213,10 +294,10 @@ def _outputs(out: Path, path: Path, res, contract, smap) -> None:  # noqa: ANN00
     from abs_common.logs import LogSource, read_messages
 
     abs_ids = {m.frame_id for m in contract.sent_by("ABS")}
-    source = LogSource(path)
-    frames: Any = source
+    if frames is None:
+        frames = LogSource(path)
     if smap is not None:
-        frames = (f for m in source for f in (smap.translate(m) or ([m] if m.arbitration_id in contract.by_id else [])))
+        frames = (f for m in frames for f in (smap.translate(m) or ([m] if m.arbitration_id in contract.by_id else [])))
     writer = CandumpWriter(str(out / "replay.log"))
     try:
 

@@ -1,8 +1,7 @@
 # Signal map: the frames of tests/data/sedan.dbc as this project's sensor messages.
 dbc: sedan.dbc
 period_ms: 10.0
-crc: false          # no E2E protection on that bus: no CRC and no alive counter to check
-counter: false
+# (no checksum or alive counter on that bus: no sources: checks)
 messages:
   WHEEL_SPEEDS:
     message: WHEEL_SPEEDS
