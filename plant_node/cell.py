@@ -8,6 +8,7 @@ the command, advances one control period at a time and reads the truth; the sens
 from __future__ import annotations
 
 import math
+from collections.abc import Callable
 from dataclasses import dataclass
 
 import numpy as np
@@ -61,16 +62,21 @@ class SurfaceSchedule:
         cur = list(self.base)
         for at_s, at_m, new in self.changes:
             if (at_s is not None and t >= at_s) or (at_m is not None and x >= at_m):
-                for i in range(2):
+                for i in range(len(cur)):
                     if new[i] is not None:
                         cur[i] = new[i]
         return cur
 
 
-def drive_torque(scenario: Scenario, wheel: str, t: float) -> float:
+def _same_wheel(key: str, wheel: str) -> bool:
+    return key == wheel
+
+
+def drive_torque(scenario: Scenario, wheel: str, t: float, names: Callable[[str, str], bool] = _same_wheel) -> float:
+    """Drive torque (N m) of ``wheel``: every drive entry whose wheel key ``names`` it."""
     total = 0.0
     for d in scenario.drive:
-        if d.wheel != wheel or t < d.at_s or (d.until_s is not None and t >= d.until_s):
+        if not names(d.wheel, wheel) or t < d.at_s or (d.until_s is not None and t >= d.until_s):
             continue
         ramp = 1.0 if d.ramp_s <= 0 else min(1.0, (t - d.at_s) / d.ramp_s)
         total += d.torque_nm * ramp
@@ -81,6 +87,11 @@ class TestCell:
     """The emulated test cell; advance with ``step`` (one control period)."""
 
     __test__ = False  # not a pytest class
+    # what the car (``VehicleCell``) sets apart: its physics core (whose state and
+    # parameter indices the shared code uses), its surface schedule, its passive command
+    K = core
+    surface_schedule: type = SurfaceSchedule
+    passive_command = PASSIVE
 
     def __init__(self, plant: PlantConfig, scenario: Scenario) -> None:
         self.plant = plant
@@ -93,14 +104,14 @@ class TestCell:
                 f"period_ms {scenario.period_ms} is not a whole number of sub-steps of {plant.substep_ms} ms"
             )
         self.rng = np.random.Generator(np.random.PCG64(scenario.seed))
-        self.surfaces = SurfaceSchedule(plant, scenario)
+        self.surfaces = self.surface_schedule(plant, scenario)
         for surf in self.surfaces.all():
             _ = surf.peak  # computed (and cached) now, not in a real-time loop
         self.k = 0
-        self.S = np.zeros(core.NS)
-        self.Q = np.zeros(core.NQ)
-        self.C = np.zeros(core.NC)
-        self.command = PASSIVE
+        self.S = np.zeros(self.K.NS)
+        self.Q = np.zeros(self.K.NQ)
+        self.C = np.zeros(self.K.NC)
+        self.command = self.passive_command
         self.missed_cycles = 0
         self.lost_commands = 0
         self.failsafe = False
@@ -115,11 +126,24 @@ class TestCell:
     # -- set-up --------------------------------------------------------
     def _setup(self) -> None:
         p, sc, Q, S = self.plant, self.scenario, self.Q, self.S
-        hy = p.hydraulics
         Q[core.Q_M] = p.mass_kg
         Q[core.Q_DRAG0] = p.drum.drag_constant_n
         Q[core.Q_DRAG2] = p.drum.drag_quadratic_n_per_mps2
         Q[core.Q_HOLD_UNTIL] = p.drum.spin_up_s
+        self._setup_hydraulics()
+        self._setup_wheels([getattr(p, name) for name in WHEELS])
+        for i, name in enumerate(WHEELS):
+            Q[core.QW + i * core.QW_N + core.QW_N_LOAD] = getattr(p, name).normal_load_n
+        S[core.V] = sc.initial_speed_mps
+        self._apply_surfaces()
+        if sc.lift:
+            self._apply_lift()
+        self._apply_command_to_core()
+
+    def _setup_hydraulics(self) -> None:
+        """The parameters of the pedal, the valves, the calipers and the accelerometer."""
+        p, sc, Q = self.plant, self.scenario, self.Q
+        hy = p.hydraulics
         Q[core.Q_PRES] = hy.reservoir_bar
         Q[core.Q_PED_T0] = sc.pedal.apply_at_s
         Q[core.Q_PED_RAMP] = sc.pedal.ramp_s
@@ -137,39 +161,40 @@ class TestCell:
         Q[core.Q_K_RELEASE] = hy.release_coeff
         Q[core.Q_K_CHECK] = hy.check_valve_coeff
         Q[core.Q_PUMP] = hy.pump_bar
+
+    def _setup_wheels(self, wheels: list) -> None:
+        """Per wheel (configs in the core's order): its radius, inertia, friction, brake
+        and actuator rates, its toothed sensor wheel (the teeth's pitch errors drawn from
+        the run's generator) and its initial state, rolling at the initial speed."""
+        p, sc, Q, S, K = self.plant, self.scenario, self.Q, self.S, self.K
+        hy = p.hydraulics
         teeth = p.sensors.wheel_speed.teeth * p.sensors.wheel_speed.edges_per_tooth  # edges per turn
-        self.pitch = np.zeros((2, teeth))
-        for i, name in enumerate(WHEELS):
-            w = getattr(p, name)
-            base = core.QW + i * core.QW_N
-            Q[base + core.QW_N_LOAD] = w.normal_load_n
-            Q[base + core.QW_R] = w.radius_m
-            Q[base + core.QW_J] = w.inertia_kgm2
-            Q[base + core.QW_C] = w.viscous_nms
-            Q[base + core.QW_KB] = w.brake_gain_nm_per_bar
-            Q[base + core.QW_RATE_APPLY] = hy.apply_rate_nm_per_ms * 1000.0 / w.brake_gain_nm_per_bar
-            Q[base + core.QW_RATE_RELEASE] = hy.release_rate_nm_per_ms * 1000.0 / w.brake_gain_nm_per_bar
+        self.pitch = np.zeros((len(wheels), teeth))
+        for i, w in enumerate(wheels):
+            base = K.QW + i * K.QW_N
+            Q[base + K.QW_R] = w.radius_m
+            Q[base + K.QW_J] = w.inertia_kgm2
+            Q[base + K.QW_C] = w.viscous_nms
+            Q[base + K.QW_KB] = w.brake_gain_nm_per_bar
+            Q[base + K.QW_RATE_APPLY] = hy.apply_rate_nm_per_ms * 1000.0 / w.brake_gain_nm_per_bar
+            Q[base + K.QW_RATE_RELEASE] = hy.release_rate_nm_per_ms * 1000.0 / w.brake_gain_nm_per_bar
             err = self.rng.normal(0.0, p.sensors.wheel_speed.tooth_error_rms, teeth)
             err -= err.mean()  # the teeth still make one full turn
             self.pitch[i] = (2.0 * math.pi / teeth) * (1.0 + err)
-            S[core.W + i] = sc.initial_speed_mps / w.radius_m
-            S[core.NEXT_EDGE + i] = self.pitch[i, 0]
-            S[core.TOOTH + i] = 1.0
-            S[core.SI + i] = 1.0
+            S[K.W + i] = sc.initial_speed_mps / w.radius_m
+            S[K.NEXT_EDGE + i] = self.pitch[i, 0]
+            S[K.TOOTH + i] = 1.0
+            S[K.SI + i] = 1.0
         self.edges_per_rev = teeth
-        S[core.V] = sc.initial_speed_mps
-        self._apply_surfaces()
-        if sc.lift:
-            self._apply_lift()
-        self._apply_command_to_core()
 
     def _apply_surfaces(self) -> None:
-        surf = self.surfaces.at(self.S[core.T], self.S[core.X])
+        K = self.K
+        surf = self.surfaces.at(self.S[K.T], self.S[K.X])
         self.current_surfaces = surf
         for i, s in enumerate(surf):
-            base = core.QW + i * core.QW_N
-            self.Q[base + core.QW_MODEL] = s.model_id
-            self.Q[base + core.QW_P1 : base + core.QW_P1 + 4] = s.p
+            base = K.QW + i * K.QW_N
+            self.Q[base + K.QW_MODEL] = s.model_id
+            self.Q[base + K.QW_P1 : base + K.QW_P1 + 4] = s.p
 
     def _apply_lift(self) -> None:
         """A lifted wheel carries no load (and so no tyre force) until it is lowered."""
@@ -179,8 +204,8 @@ class TestCell:
             self.Q[core.QW + i * core.QW_N + core.QW_N_LOAD] = 0.0 if lifted else getattr(self.plant, name).normal_load_n
 
     def _apply_command_to_core(self) -> None:
-        cmd = PASSIVE if self.failsafe else self.command
-        for i in range(2):
+        cmd = self.passive_command if self.failsafe else self.command
+        for i in range(len(cmd.passive)):
             self.C[3 * i + core.C_PASSIVE] = 1.0 if cmd.passive[i] else 0.0
             self.C[3 * i + core.C_APPLY] = min(1.0, max(0.0, cmd.apply[i]))
             self.C[3 * i + core.C_RELEASE] = min(1.0, max(0.0, cmd.release[i]))

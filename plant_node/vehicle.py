@@ -13,14 +13,12 @@ from __future__ import annotations
 import math
 from dataclasses import dataclass
 
-import numpy as np
-
 from . import vehicle_core as vc
-from .cell import PHASES, TestCell
+from .cell import PHASES, SurfaceSchedule, TestCell
+from .cell import drive_torque as cell_drive_torque
 from .config import (
     CAR_WHEEL_KEYS,
     VEHICLE_WHEELS,
-    FaultConfig,
     PlantConfig,
     Scenario,
     car_wheel_surfaces,
@@ -67,7 +65,7 @@ def command(sig: dict[str, float]) -> VehicleValveCommand:
     return VehicleValveCommand.from_signals(sig)
 
 
-class VehicleSurfaceSchedule:
+class VehicleSurfaceSchedule(SurfaceSchedule):
     """Which surface each of the four wheels is on, as a function of time and distance."""
 
     def __init__(self, plant: PlantConfig, scenario: Scenario) -> None:
@@ -78,28 +76,10 @@ class VehicleSurfaceSchedule:
             named = car_wheel_surfaces(ch.named(), "surface_changes: ")
             self.changes.append((ch.at_s, ch.at_m, [resolve_surface(named[w]) if w in named else None for w in WHEELS4]))
 
-    def all(self) -> list[Surface]:
-        return list(self.base) + [s for _, _, new in self.changes for s in new if s is not None]
-
-    def at(self, t: float, x: float) -> list[Surface]:
-        cur = list(self.base)
-        for at_s, at_m, new in self.changes:
-            if (at_s is not None and t >= at_s) or (at_m is not None and x >= at_m):
-                for i in range(4):
-                    if new[i] is not None:
-                        cur[i] = new[i]  # type: ignore[assignment]
-        return cur
-
 
 def drive_torque(scenario: Scenario, wheel: str, t: float) -> float:
     """Drive torque (N m) of one of the car's wheels: every drive entry naming it."""
-    total = 0.0
-    for d in scenario.drive:
-        if not names_wheel(d.wheel, wheel) or t < d.at_s or (d.until_s is not None and t >= d.until_s):
-            continue
-        ramp = 1.0 if d.ramp_s <= 0 else min(1.0, (t - d.at_s) / d.ramp_s)
-        total += d.torque_nm * ramp
-    return total
+    return cell_drive_torque(scenario, wheel, t, names_wheel)
 
 
 class VehicleCell(TestCell):
@@ -111,66 +91,24 @@ class VehicleCell(TestCell):
     ``axle_loads()``; ``S``/``Q`` are ``vehicle_core``'s arrays."""
 
     __test__ = False
+    K = vc
+    surface_schedule = VehicleSurfaceSchedule
+    passive_command = PASSIVE4
 
     def __init__(self, plant: PlantConfig, scenario: Scenario) -> None:
         check_plant_scenario(plant, scenario)
-        self.plant = plant
-        self.scenario = scenario
-        self.period = scenario.period_ms / 1000.0
-        self.h = plant.substep_ms / 1000.0
-        self.n_sub = int(round(self.period / self.h))
-        if abs(self.n_sub * self.h - self.period) > 1e-9:
-            raise ValueError(
-                f"period_ms {scenario.period_ms} is not a whole number of sub-steps of {plant.substep_ms} ms"
-            )
-        self.rng = np.random.Generator(np.random.PCG64(scenario.seed))
-        self.surfaces = VehicleSurfaceSchedule(plant, scenario)
-        for surf in self.surfaces.all():
-            _ = surf.peak
-        self.k = 0
-        self.S = np.zeros(vc.NS)
-        self.Q = np.zeros(vc.NQ)
-        self.C = np.zeros(vc.NC)
-        self.command = PASSIVE4
-        self.missed_cycles = 0
-        self.lost_commands = 0
-        self.failsafe = False
-        self.got_command = False
         self.wheel_cfg = [plant.vehicle.wheel(w) for w in WHEELS4]
-        self._setup()
-        self.stopped_at: float | None = None
-        self._faults_k = -1
-        self._gbuf: list[float] = []
-        self._gi = 0
-        self._faults_now: list[FaultConfig] = []
+        super().__init__(plant, scenario)
 
     # -- set-up --------------------------------------------------------
     def _setup(self) -> None:
         p, sc, Q, S = self.plant, self.scenario, self.Q, self.S
-        hy, car = p.hydraulics, p.vehicle
+        car = p.vehicle
         Q[vc.Q_M] = car.mass_kg
         Q[vc.Q_DRAG0] = car.rolling_resistance * car.weight_n
         Q[vc.Q_DRAG2] = car.drag_quadratic_n_per_mps2
         Q[vc.Q_HOLD_UNTIL] = sc.pedal.apply_at_s if car.hold_speed_until_pedal else 0.0
-        Q[vc.Q_PRES] = hy.reservoir_bar
-        from . import core
-
-        Q[core.Q_PED_T0] = sc.pedal.apply_at_s
-        Q[core.Q_PED_RAMP] = sc.pedal.ramp_s
-        Q[core.Q_PED_P] = sc.pedal.pressure_bar or hy.master_max_bar
-        Q[core.Q_PED_T1] = sc.pedal.release_at_s if sc.pedal.release_at_s is not None else math.inf
-        Q[core.Q_PED_RRAMP] = sc.pedal.release_ramp_s
-        Q[vc.Q_PWM_T] = 1.0 / hy.pwm_frequency_hz
-        tau = hy.lag_ms / 1000.0 if hy.lag_ms is not None else 1.0 / (2.0 * math.pi * hy.valve_bandwidth_hz)
-        Q[vc.Q_VALVE_ALPHA] = 1.0 - math.exp(-self.h / tau) if tau > 0 else 1.0
-        Q[vc.Q_ACT_MODEL] = 1.0 if hy.model == "rate" else 0.0
-        tau_acc = 1.0 / (2.0 * math.pi * p.sensors.accel.bandwidth_hz)
-        Q[vc.Q_ACC_ALPHA] = 1.0 - math.exp(-self.h / tau_acc)
-        Q[vc.Q_LAMINAR] = hy.laminar_bar
-        Q[vc.Q_K_APPLY] = hy.apply_coeff
-        Q[vc.Q_K_RELEASE] = hy.release_coeff
-        Q[vc.Q_K_CHECK] = hy.check_valve_coeff
-        Q[vc.Q_PUMP] = hy.pump_bar
+        self._setup_hydraulics()
         front, rear = car.axle_loads_n(0.0)
         Q[vc.Q_LF] = car.cg_to_front_m
         Q[vc.Q_LR] = car.cg_to_rear_m
@@ -183,45 +121,19 @@ class VehicleCell(TestCell):
         Q[vc.Q_SLOPE] = car.proportioning.slope
         Q[vc.Q_YAW] = 1.0 if car.yaw_model else 0.0
         Q[vc.Q_VMIN] = car.yaw_min_speed_mps
-        teeth = p.sensors.wheel_speed.teeth * p.sensors.wheel_speed.edges_per_tooth
-        self.pitch = np.zeros((4, teeth))
+        self._setup_wheels(self.wheel_cfg)
         for i, w in enumerate(self.wheel_cfg):
-            base = vc.QW + i * vc.QW_N
-            Q[base + vc.QW_R] = w.radius_m
-            Q[base + vc.QW_J] = w.inertia_kgm2
-            Q[base + vc.QW_C] = w.viscous_nms
-            Q[base + vc.QW_KB] = w.brake_gain_nm_per_bar
-            Q[base + vc.QW_RATE_APPLY] = hy.apply_rate_nm_per_ms * 1000.0 / w.brake_gain_nm_per_bar
-            Q[base + vc.QW_RATE_RELEASE] = hy.release_rate_nm_per_ms * 1000.0 / w.brake_gain_nm_per_bar
-            Q[base + vc.QW_CORNER] = w.cornering_stiffness_n_per_rad
-            err = self.rng.normal(0.0, p.sensors.wheel_speed.tooth_error_rms, teeth)
-            err -= err.mean()
-            self.pitch[i] = (2.0 * math.pi / teeth) * (1.0 + err)
-            S[vc.W + i] = sc.initial_speed_mps / w.radius_m
-            S[vc.NEXT_EDGE + i] = self.pitch[i, 0]
-            S[vc.TOOTH + i] = 1.0
-            S[vc.SI + i] = 1.0
+            Q[vc.QW + i * vc.QW_N + vc.QW_CORNER] = w.cornering_stiffness_n_per_rad
             S[vc.FZ + i] = Q[vc.Q_FZ0_F] if i < 2 else Q[vc.Q_FZ0_R]
-        self.edges_per_rev = teeth
         S[vc.V] = sc.initial_speed_mps
         self._apply_surfaces()
         self._apply_command_to_core()
 
     def _apply_surfaces(self) -> None:
-        surf = self.surfaces.at(self.S[vc.T], self.S[vc.X])
-        self.current_surfaces = surf
-        for i, s in enumerate(surf):
+        super()._apply_surfaces()
+        for i, s in enumerate(self.current_surfaces):
             base = vc.QW + i * vc.QW_N
-            self.Q[base + vc.QW_MODEL] = s.model_id
-            self.Q[base + vc.QW_P1 : base + vc.QW_P1 + 4] = s.p
             self.Q[base + vc.QW_S_PEAK], self.Q[base + vc.QW_MU_PEAK] = s.peak
-
-    def _apply_command_to_core(self) -> None:
-        cmd = PASSIVE4 if self.failsafe else self.command
-        for i in range(4):
-            self.C[3 * i + vc.C_PASSIVE] = 1.0 if cmd.passive[i] else 0.0
-            self.C[3 * i + vc.C_APPLY] = min(1.0, max(0.0, cmd.apply[i]))
-            self.C[3 * i + vc.C_RELEASE] = min(1.0, max(0.0, cmd.release[i]))
 
     # -- time ------------------------------------------------------------
     def advance(self, seconds: float) -> None:
