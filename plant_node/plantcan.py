@@ -58,11 +58,11 @@ def require_contract(contract: Contract, kind: str | None = None) -> None:
     contract.require("plant-node", READS, WRITES, {("PLANT_TRUTH", "Phase"): tuple(PHASES)})
 
 
-def frames_due(k: int, every: dict[str, int], final: bool = False) -> list[str]:
-    """Names of the cyclic frames due in cycle ``k`` (``every``: periods between two of a
-    message), in send order; the final cycle of a run sends every frame, so the log ends
-    with the final state."""
-    return [name for name in SCHEDULE if final or k % every[name] == 0]
+def frames_due(k: int, every: dict[str, int], final: bool = False, schedule: tuple[str, ...] = SCHEDULE) -> list[str]:
+    """Names of the cyclic frames (of ``schedule``, in send order) due in cycle ``k``
+    (``every``: periods between two of a message), in send order; the final cycle of a
+    run sends every frame, so the log ends with the final state."""
+    return [name for name in schedule if final or k % every[name] == 0]
 
 
 def command(sig: dict[str, float]) -> ValveCommand:
@@ -83,13 +83,16 @@ def _applies(target: str, name: str, sensors: tuple[str, ...]) -> bool:
 
 
 class PlantFrames:
-    """Builds each cycle's frames for one test cell."""
+    """Builds each cycle's frames for one test cell (and, with the car's ``schedule``,
+    for the car: ``VehicleFrames``)."""
+
+    schedule: tuple[str, ...] = SCHEDULE
 
     def __init__(self, contract: Contract, cell: TestCell, sensors: Sensors, oracle: OracleTracker, encoder: Encoder, lockstep: bool) -> None:
         self.cell, self.sensors, self.oracle, self.encoder = cell, sensors, oracle, encoder
         self.lockstep = lockstep
         period = cell.scenario.period_ms
-        self.every = {n: contract.message(n).every_n_periods(period) for n in SCHEDULE}
+        self.every = {n: contract.message(n).every_n_periods(period) for n in self.schedule}
         self.sensor_names = contract.sensor_messages()
         self._frozen: dict[str, int] = {}
         self._errors_sent: set[int] = set()
@@ -130,7 +133,7 @@ class PlantFrames:
         frames, then in lock-step the SIM_TIME frame that closes the cycle."""
         cell = self.cell
         self.oracle.update(cell.cycle_time, float(cell.S[core.V]), float(cell.S[core.X]), cell.pedal_applied())
-        names = frames_due(cell.k, self.every, final=cell.finished())
+        names = frames_due(cell.k, self.every, final=cell.finished(), schedule=self.schedule)
         if self.lockstep:
             names.append("SIM_TIME")
         out = []
