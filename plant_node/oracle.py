@@ -12,11 +12,15 @@ import numpy as np
 from .cell import SurfaceSchedule
 from .config import PlantConfig, Scenario
 
+
 class IdealOracle:
     """Distance with each wheel held at the peak of its own curve at every
     instant, from a given state down to ``v_end`` (standstill by default).
     Integrated incrementally (``run(max_steps)``) so a real-time plant can
-    spread the work over several periods."""
+    spread the work over several periods. The car's (``VehicleIdealOracle``)
+    differs in its surfaces and its deceleration at the peaks."""
+
+    surface_schedule: type = SurfaceSchedule
 
     def __init__(
         self,
@@ -29,30 +33,43 @@ class IdealOracle:
         h: float = 1e-3,
     ) -> None:
         self.plant, self.h = plant, h
-        self.surfaces = SurfaceSchedule(plant, scenario)
-        self.m = plant.mass_kg
-        self.loads = (plant.front.normal_load_n, plant.rear.normal_load_n)
+        self.surfaces = self.surface_schedule(plant, scenario)
+        self._parameters(plant)
         self.t, self.v, self.x = t0, v0, x0
         self.x0 = x0
         self.v_end = v_end
         self.result: float | None = None if v0 > v_end else 0.0
 
-    def run(self, max_steps: int = 1_000_000) -> float | None:
+    def _parameters(self, plant: PlantConfig) -> None:
+        self.m = plant.mass_kg
+        self.loads = (plant.front.normal_load_n, plant.rear.normal_load_n)
+
+    def _quadratic_drag(self) -> float:
+        return self.plant.drum.drag_quadratic_n_per_mps2
+
+    def _constant_deceleration(self) -> float:
+        """The deceleration, m/s^2, when it is constant (no surface changes, no quadratic drag)."""
+        surf = self.surfaces.base
+        return (surf[0].peak[1] * self.loads[0] + surf[1].peak[1] * self.loads[1] + self.plant.drum.drag_constant_n) / self.m
+
+    def _deceleration(self, surf: list, v: float) -> float:
+        """The deceleration, m/s^2, on the surfaces ``surf`` at the speed ``v``."""
         d0, d2 = self.plant.drum.drag_constant_n, self.plant.drum.drag_quadratic_n_per_mps2
-        h, m = self.h, self.m
-        if self.result is None and not self.surfaces.changes and d2 == 0.0:
+        force = surf[0].peak[1] * self.loads[0] + surf[1].peak[1] * self.loads[1]
+        force += d0 + d2 * v * v
+        return force / self.m
+
+    def run(self, max_steps: int = 1_000_000) -> float | None:
+        h = self.h
+        if self.result is None and not self.surfaces.changes and self._quadratic_drag() == 0.0:
             # constant deceleration: closed form
-            surf = self.surfaces.base
-            a = (surf[0].peak[1] * self.loads[0] + surf[1].peak[1] * self.loads[1] + d0) / m
+            a = self._constant_deceleration()
             self.result = (self.v * self.v - self.v_end * self.v_end) / (2.0 * a) if a > 0 else math.inf
             return self.result
         for _ in range(max_steps):
             if self.result is not None:
                 break
-            surf = self.surfaces.at(self.t, self.x)
-            force = surf[0].peak[1] * self.loads[0] + surf[1].peak[1] * self.loads[1]
-            force += d0 + d2 * self.v * self.v
-            a = force / m
+            a = self._deceleration(self.surfaces.at(self.t, self.x), self.v)
             if a <= 0:
                 self.result = math.inf
                 break
@@ -74,7 +91,9 @@ WINDOW = (0.8, 0.1)  # adhesion-utilisation window of UN ECE R13: from 0.8 v0 to
 class OracleTracker:
     """Starts the two oracles of a run at the right moments and holds their results:
     the stop from the pedal application (speed v0) to standstill, and the window
-    from 0.8 v0 to 0.1 v0, started when the run passes 0.8 v0."""
+    from 0.8 v0 to 0.1 v0, started when the run passes 0.8 v0 (``ideal_oracle``'s)."""
+
+    ideal_oracle: type = IdealOracle
 
     def __init__(self, plant: PlantConfig, scenario: Scenario, steps_per_call: int = 1_000_000) -> None:
         self.plant, self.scenario = plant, scenario
@@ -87,13 +106,13 @@ class OracleTracker:
     def update(self, t: float, v: float, x: float, braking: bool) -> None:
         if self.v0 is None and braking and v > 0:
             self.v0 = v
-            self.stop = IdealOracle(self.plant, self.scenario, t, v, x)
+            self.stop = self.ideal_oracle(self.plant, self.scenario, t, v, x)
         if self.v0 is not None and self.window is None and self._prev is not None:
             va = WINDOW[0] * self.v0
             tp, vp, xp = self._prev
             if vp > va >= v:  # crossed within this period: start exactly at 0.8 v0
                 f = (vp - va) / (vp - v) if vp > v else 1.0
-                self.window = IdealOracle(
+                self.window = self.ideal_oracle(
                     self.plant, self.scenario, tp + f * (t - tp), va, xp + f * (x - xp), WINDOW[1] * self.v0
                 )
         self._prev = (t, v, x)

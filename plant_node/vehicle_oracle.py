@@ -13,10 +13,8 @@ with the car; their share of the energy is under 1 %)."""
 
 from __future__ import annotations
 
-import math
-
 from .config import PlantConfig, Scenario
-from .oracle import WINDOW, OracleTracker
+from .oracle import IdealOracle, OracleTracker
 from .vehicle import VehicleSurfaceSchedule
 
 
@@ -34,66 +32,30 @@ def peak_deceleration(car, mus: list[float], v: float) -> float:
     return d
 
 
-class VehicleIdealOracle:
+class VehicleIdealOracle(IdealOracle):
     """Distance (m) of the ideal stop; ``run(max_steps)`` integrates incrementally
-    (the interface of ``oracle.IdealOracle``)."""
+    (``oracle.IdealOracle``'s, with the car's surfaces and ``peak_deceleration``)."""
 
-    def __init__(self, plant: PlantConfig, scenario: Scenario, t0: float, v0: float, x0: float,
-                 v_end: float = 0.0, h: float = 1e-3) -> None:
+    surface_schedule = VehicleSurfaceSchedule
+
+    def _parameters(self, plant: PlantConfig) -> None:
         self.car = plant.vehicle
-        self.h = h
-        self.surfaces = VehicleSurfaceSchedule(plant, scenario)
-        self.t, self.v, self.x = t0, v0, x0
-        self.x0 = x0
-        self.v_end = v_end
-        self.result: float | None = None if v0 > v_end else 0.0
 
-    def run(self, max_steps: int = 1_000_000) -> float | None:
-        car, h = self.car, self.h
-        if self.result is None and not self.surfaces.changes and car.drag_quadratic_n_per_mps2 == 0.0:
-            a = peak_deceleration(car, [s.peak[1] for s in self.surfaces.base], self.v)
-            self.result = (self.v * self.v - self.v_end * self.v_end) / (2.0 * a) if a > 0 else math.inf
-            return self.result
-        for _ in range(max_steps):
-            if self.result is not None:
-                break
-            surf = self.surfaces.at(self.t, self.x)
-            a = peak_deceleration(car, [s.peak[1] for s in surf], self.v)
-            if a <= 0:
-                self.result = math.inf
-                break
-            if self.v - a * h <= self.v_end:
-                self.x += (self.v * self.v - self.v_end * self.v_end) / (2.0 * a)
-                self.v = self.v_end
-                self.result = self.x - self.x0
-                break
-            v_new = self.v - a * h
-            self.x += 0.5 * (self.v + v_new) * h
-            self.v = v_new
-            self.t += h
-        return self.result
+    def _quadratic_drag(self) -> float:
+        return self.car.drag_quadratic_n_per_mps2
+
+    def _constant_deceleration(self) -> float:
+        return peak_deceleration(self.car, [s.peak[1] for s in self.surfaces.base], self.v)
+
+    def _deceleration(self, surf: list, v: float) -> float:
+        return peak_deceleration(self.car, [s.peak[1] for s in surf], v)
 
 
 class VehicleOracleTracker(OracleTracker):
     """``OracleTracker`` with the car's oracle: the stop from the pedal application and the
     window from 0.8 v0 to 0.1 v0."""
 
-    def update(self, t: float, v: float, x: float, braking: bool) -> None:
-        if self.v0 is None and braking and v > 0:
-            self.v0 = v
-            self.stop = VehicleIdealOracle(self.plant, self.scenario, t, v, x)  # type: ignore[assignment]
-        if self.v0 is not None and self.window is None and self._prev is not None:
-            va = WINDOW[0] * self.v0
-            tp, vp, xp = self._prev
-            if vp > va >= v:
-                f = (vp - va) / (vp - v) if vp > v else 1.0
-                self.window = VehicleIdealOracle(  # type: ignore[assignment]
-                    self.plant, self.scenario, tp + f * (t - tp), va, xp + f * (x - xp), WINDOW[1] * self.v0
-                )
-        self._prev = (t, v, x)
-        for o in (self.stop, self.window):
-            if o is not None and o.result is None:
-                o.run(self.steps)
+    ideal_oracle = VehicleIdealOracle
 
 
 def ideal_stop(plant: PlantConfig, scenario: Scenario, t0: float, v0: float, x0: float = 0.0, v_end: float = 0.0) -> float:
