@@ -50,6 +50,14 @@ def resolve_surface(ref: SurfaceRef) -> Surface:
         raise ValueError(f"unknown surface {ref!r} (presets: {', '.join(PRESETS)})") from None
 
 
+def check_surface(ref: SurfaceRef) -> None:
+    """A ValueError (``surface: ...``) unless ``ref`` names a surface (a wheel's ``surface`` key)."""
+    try:
+        resolve_surface(ref)
+    except ValueError as exc:
+        raise ValueError(f"surface: {exc}") from None
+
+
 def car_wheel_surfaces(named: dict[str, SurfaceRef | None], where: str) -> dict[str, SurfaceRef]:
     """A car's wheels named by ``named`` (keys of ``CAR_WHEEL_KEYS``) and their surfaces: a
     single wheel's key wins over its axle's and its side's; an axle and a side that name the
@@ -116,10 +124,7 @@ class WheelConfig:
     surface: SurfaceRef = field("dry_drum", doc="preset name or {model, params}")
 
     def __post_init__(self) -> None:
-        try:
-            resolve_surface(self.surface)
-        except ValueError as exc:
-            raise ValueError(f"surface: {exc}") from None
+        check_surface(self.surface)
 
 
 @dataclass(frozen=True)
@@ -209,10 +214,7 @@ class VehicleWheelConfig:
     surface: SurfaceRef = field("wet_concrete", doc="preset name or {model, params}")
 
     def __post_init__(self) -> None:
-        try:
-            resolve_surface(self.surface)
-        except ValueError as exc:
-            raise ValueError(f"surface: {exc}") from None
+        check_surface(self.surface)
 
 
 @dataclass(frozen=True)
@@ -228,10 +230,7 @@ class VehicleWheelOverride:
 
     def __post_init__(self) -> None:
         if self.surface is not None:
-            try:
-                resolve_surface(self.surface)
-            except ValueError as exc:
-                raise ValueError(f"surface: {exc}") from None
+            check_surface(self.surface)
 
 
 @dataclass(frozen=True)
