@@ -410,29 +410,41 @@ def advance(S: np.ndarray, Q: np.ndarray, C: np.ndarray, pitch: np.ndarray, n: i
 
 
 def kinetic_energy(S: np.ndarray, Q: np.ndarray) -> float:
-    e = 0.5 * Q[Q_M] * S[V] ** 2
-    for i in range(2):
-        e += 0.5 * Q[QW + i * QW_N + QW_J] * S[W + i] ** 2
+    return wheels_kinetic_energy(S, Q, 0.5 * Q[Q_M] * S[V] ** 2, 2, W)
+
+
+def wheels_kinetic_energy(S: np.ndarray, Q: np.ndarray, e: float, nw: int, w_idx: int) -> float:
+    """``e`` (J) plus the kinetic energy of ``nw`` wheels, their speeds at ``w_idx`` in S."""
+    for i in range(nw):
+        e += 0.5 * Q[QW + i * QW_N + QW_J] * S[w_idx + i] ** 2
     return float(e)
+
+
+def warm_up_arrays(ns: int, nq: int, nc: int, nw: int, w_idx: int, edge_idx: int, mass: float) -> tuple:
+    """S, Q and C of a kernel's warm-up: ``nw`` passive wheels rolling at 10 m/s."""
+    S = np.zeros(ns)
+    Q = np.zeros(nq)
+    Q[Q_M] = mass
+    Q[Q_PWM_T] = 0.005
+    Q[Q_LAMINAR] = 0.5
+    Q[Q_PED_T1] = math.inf
+    for i in range(nw):
+        b = QW + i * QW_N
+        Q[b + QW_R] = 0.3
+        Q[b + QW_J] = 0.7
+        Q[b + QW_P1 : b + QW_P1 + 3] = (0.6, 50.0, 0.2)
+        S[w_idx + i] = 10.0 / 0.3
+        S[edge_idx + i] = 0.1
+    S[V] = 10.0
+    C = np.zeros(nc)
+    for i in range(nw):
+        C[3 * i + C_PASSIVE] = 1.0
+    return S, Q, C
 
 
 def warm_up() -> None:
     """Compile (or load from numba's cache) the kernel before any real-time loop starts."""
-    S = np.zeros(NS)
-    Q = np.zeros(NQ)
-    Q[Q_M] = 750.0
-    Q[Q_PWM_T] = 0.005
-    Q[Q_LAMINAR] = 0.5
-    Q[Q_PED_T1] = math.inf
+    S, Q, C = warm_up_arrays(NS, NQ, NC, 2, W, NEXT_EDGE, 750.0)
     for i in range(2):
-        b = QW + i * QW_N
-        Q[b + QW_R] = 0.3
-        Q[b + QW_J] = 0.7
-        Q[b + QW_N_LOAD] = 4000.0
-        Q[b + QW_P1 : b + QW_P1 + 3] = (0.6, 50.0, 0.2)
-    S[V] = 10.0
-    S[W] = S[W + 1] = 10.0 / 0.3
-    S[NEXT_EDGE] = S[NEXT_EDGE + 1] = 0.1
-    C = np.zeros(NC)
-    C[C_PASSIVE] = C[3 + C_PASSIVE] = 1.0
+        Q[QW + i * QW_N + QW_N_LOAD] = 4000.0
     advance(S, Q, C, np.full((2, 4), 0.1), 3, 1e-4)

@@ -293,20 +293,12 @@ def advance(S: np.ndarray, Q: np.ndarray, C: np.ndarray, pitch: np.ndarray, n: i
 
 def kinetic_energy(S: np.ndarray, Q: np.ndarray) -> float:
     """Kinetic energy of the body (translation and yaw) and the four wheels, J."""
-    e = 0.5 * Q[Q_M] * (S[V] ** 2 + S[VY] ** 2) + 0.5 * Q[Q_IZ] * S[R] ** 2
-    for i in range(NW):
-        e += 0.5 * Q[QW + i * QW_N + QW_J] * S[W + i] ** 2
-    return float(e)
+    return core.wheels_kinetic_energy(S, Q, 0.5 * Q[Q_M] * (S[V] ** 2 + S[VY] ** 2) + 0.5 * Q[Q_IZ] * S[R] ** 2, NW, W)
 
 
 def warm_up() -> None:
     """Compile (or load from numba's cache) the kernel before any real-time loop starts."""
-    S = np.zeros(NS)
-    Q = np.zeros(NQ)
-    Q[Q_M] = 1500.0
-    Q[Q_PWM_T] = 0.005
-    Q[Q_LAMINAR] = 0.5
-    Q[core.Q_PED_T1] = math.inf
+    S, Q, C = core.warm_up_arrays(NS, NQ, NC, NW, W, NEXT_EDGE, 1500.0)
     Q[Q_LF] = 1.12
     Q[Q_LR] = 1.68
     Q[Q_TRACK] = 1.5
@@ -317,16 +309,7 @@ def warm_up() -> None:
     Q[Q_VMIN] = 3.0
     for i in range(NW):
         b = QW + i * QW_N
-        Q[b + QW_R] = 0.3
-        Q[b + QW_J] = 0.7
-        Q[b + QW_P1 : b + QW_P1 + 3] = (0.6, 50.0, 0.2)
         Q[b + QW_MU_PEAK] = 0.55
         Q[b + QW_S_PEAK] = 0.1
         Q[b + QW_CORNER] = 60000.0
-        S[W + i] = 10.0 / 0.3
-        S[NEXT_EDGE + i] = 0.1
-    S[V] = 10.0
-    C = np.zeros(NC)
-    for i in range(NW):
-        C[3 * i + C_PASSIVE] = 1.0
     advance(S, Q, C, np.full((NW, 4), 0.1), 3, 1e-4)
