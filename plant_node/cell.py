@@ -316,7 +316,8 @@ class TestCell:
             self.stopped_at = None  # a new stop begins
 
     def step(self) -> None:
-        """Advance one whole control period and close the cycle."""
+        """Advance one whole control period and close the cycle (the car's too: its
+        scenarios have no repeated stops and no lift)."""
         if self.scenario.pedal.repeat_s:
             self._repeat()
         self.end_cycle()
@@ -324,7 +325,7 @@ class TestCell:
         self.advance(self.period - done)
         self.k += 1
         # keep the sub-step grid exact despite float accumulation
-        self.S[core.T] = self.k * self.period
+        self.S[self.K.T] = self.k * self.period
         if self.surfaces.changes:
             self._apply_surfaces()
         if self.scenario.lift:
@@ -376,7 +377,7 @@ class TestCell:
         }
 
     def state(self) -> dict[str, float]:
-        return {"SimTime": self.cycle_time, "Distance": float(self.S[core.X])}
+        return {"SimTime": self.cycle_time, "Distance": float(self.S[self.K.X])}
 
     def finished(self) -> bool:
         sc = self.scenario

@@ -61,20 +61,18 @@ class PlantNode:
             from .vehicle_oracle import VehicleOracleTracker
             from .vehicle_sensors import VehicleSensors
 
-            self.cell = VehicleCell(plant, scenario)
-            self.oracle = VehicleOracleTracker(plant, scenario, steps_per_call=400)
-            self.encoder = Encoder(self.contract, VTX, self.e2e)
-            self.frames = VehicleFrames(self.contract, self.cell, VehicleSensors(self.cell), self.oracle, self.encoder, lockstep)
+            cell, tracker, tx, frames, sensors = VehicleCell, VehicleOracleTracker, VTX, VehicleFrames, VehicleSensors
             self._command = vehicle_command
             warm_up = vehicle_core.warm_up
         else:  # the drum test cell
             check_plant_scenario(plant, scenario)  # a car's wheel keys on the test cell: one line
-            self.cell = TestCell(plant, scenario)
-            self.oracle = OracleTracker(plant, scenario, steps_per_call=400)
-            self.encoder = Encoder(self.contract, TX, self.e2e)
-            self.frames = PlantFrames(self.contract, self.cell, Sensors(self.cell), self.oracle, self.encoder, lockstep)
+            cell, tracker, tx, frames, sensors = TestCell, OracleTracker, TX, PlantFrames, Sensors
             self._command = command
             warm_up = core.warm_up
+        self.cell = cell(plant, scenario)
+        self.oracle = tracker(plant, scenario, steps_per_call=400)
+        self.encoder = Encoder(self.contract, tx, self.e2e)
+        self.frames = frames(self.contract, self.cell, sensors(self.cell), self.oracle, self.encoder, lockstep)
         w = plant.wire
         cyc = {"VALVE_CMD": self.contract.message("VALVE_CMD").effective_cycle_ms(scenario.period_ms)}
         self.auth = None

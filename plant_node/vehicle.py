@@ -148,16 +148,6 @@ class VehicleCell(TestCell):
         if self.stopped_at is None and self.S[vc.V] <= 0.0 and self.t > 0.0:
             self.stopped_at = self.t
 
-    def step(self) -> None:
-        """Advance one whole control period and close the cycle."""
-        self.end_cycle()
-        done = self.t - self.cycle_time
-        self.advance(self.period - done)
-        self.k += 1
-        self.S[vc.T] = self.k * self.period
-        if self.surfaces.changes:
-            self._apply_surfaces()
-
     # -- truth -----------------------------------------------------------
     @property
     def speed(self) -> float:
@@ -249,9 +239,6 @@ class VehicleCell(TestCell):
     def slips(self) -> dict[str, float]:
         """PLANT_SLIP's signals."""
         return {f"SlipTrue_{s}": max(-1.024, min(1.0235, self.true_slip(i))) for i, s in enumerate(SUFFIX)}
-
-    def state(self) -> dict[str, float]:
-        return {"SimTime": self.cycle_time, "Distance": float(self.S[vc.X])}
 
     def kinetic_energy(self) -> float:
         return vc.kinetic_energy(self.S, self.Q)
