@@ -152,7 +152,8 @@ class SourceMsg:
     ok_t: list[float] = field(default_factory=list)  # arrivals that passed the checks
     ok_v: list[dict] = field(default_factory=list)  # their values (merged: a multiplexed page updates its own)
     rejected: list[tuple[float, str, str]] = field(default_factory=list)  # (t, why, data hex)
-    last_counter: int | None = None
+    ok_c: list[int] = field(default_factory=list)  # (counter:) their alive counters, checked once the cycle is known
+    ok_d: list[str] = field(default_factory=list)
 
 
 @dataclass
@@ -265,7 +266,13 @@ class ForeignMap:
             for sig, sd in mm["signals"].items():
                 w = f"{where}.signals.{sig}"
                 if sig not in spec.signals:
-                    raise ConfigError(f"{w}: not a signal of {ours}")
+                    hint = ""
+                    if sig.startswith("Wheel") or sig.startswith("Caliper"):
+                        n = len(contract.channels)
+                        hint = (f" (the controller's DBC has {n} channels: "
+                                + ("map _F/_R, e.g. an axle's mean, or give the config profile: vehicle for a car's four)" if n == 2
+                                   else "map _FL _FR _RL _RR)"))
+                    raise ConfigError(f"{w}: not a signal of {ours}{hint}")
                 ex[sig] = self._expr(sd, default_msg, srcs, w, spec, sig, radius)
             unmapped = [s for s in spec.payload_signals if s not in ex]
             if unmapped:
@@ -430,14 +437,8 @@ class ForeignMap:
                     s.rejected.append((t, f"checksum {s.checksum['kind']}: {int(vals[s.checksum['signal']])} instead of {want}", data.hex()))
                     continue
             if s.counter is not None:
-                c = int(vals[s.counter["signal"]])
-                last = s.last_counter
-                s.last_counter = c
-                if last is not None:
-                    step = (c - last) % s.counter["modulo"]
-                    if step == 0 or step > s.counter["max_step"]:
-                        s.rejected.append((t, f"counter {last} -> {c}", data.hex()))
-                        continue
+                s.ok_c.append(int(vals[s.counter["signal"]]))
+                s.ok_d.append(data.hex())
             merged = cache[s.name]
             merged.update(vals)
             s.ok_t.append(t)
@@ -461,6 +462,8 @@ class ForeignMap:
                 s.cycle_ms, s.cycle_from = round(_cycle_s(t) * 1e3, 1), "measured"
             if s.timeout_ms is None and s.cycle_ms is not None:
                 s.timeout_ms = max(5.0 * s.cycle_ms, s.cycle_ms + 20.0)
+            if s.counter is not None and s.ok_t:
+                self._check_counter(s)
             if s.timeout_ms is None:
                 continue
             lim = s.timeout_ms / 1e3
@@ -483,6 +486,24 @@ class ForeignMap:
             else:
                 iv.append([g.a, g.b])
         tr.capture = [(a, b) for a, b in iv]
+
+    def _check_counter(self, s: SourceMsg) -> None:
+        """The alive counter must step by 1..max_step from frame to frame; after an interval of
+        more than 1.5 cycles frames were lost (on the bus or in the capture) and the counter
+        may step by any amount: it resynchronises."""
+        mod, mx = s.counter["modulo"], s.counter["max_step"]
+        cyc = (s.cycle_ms or 0.0) / 1e3
+        keep_t, keep_v = [s.ok_t[0]], [s.ok_v[0]]
+        for k in range(1, len(s.ok_t)):
+            step = (s.ok_c[k] - s.ok_c[k - 1]) % mod
+            lost = cyc > 0 and s.ok_t[k] - s.ok_t[k - 1] > 1.5 * cyc
+            if not lost and (step == 0 or step > mx):
+                s.rejected.append((s.ok_t[k], f"counter {s.ok_c[k - 1]} -> {s.ok_c[k]}", s.ok_d[k]))
+                continue
+            keep_t.append(s.ok_t[k])
+            keep_v.append(s.ok_v[k])
+        s.rejected.sort(key=lambda x: x[0])
+        s.ok_t, s.ok_v = keep_t, keep_v
 
     def frames(self, tr: "Trace", bridge: bool) -> list[can.Message]:
         """This project's sensor frames, one set per trigger (and, bridged, per cycle of a
@@ -515,6 +536,7 @@ class ForeignMap:
         out: list[can.Message] = []
         ref_t, ref_v = [], []
         last_id: dict[str, tuple] = {}
+        started = False
         for t in ts:
             vals: dict[str, dict | None] = {}
             ident: dict[str, tuple] = {}  # which frame (or bridged frame) each source's values are
@@ -543,8 +565,27 @@ class ForeignMap:
                 if r is not None:
                     ref_t.append(t)
                     ref_v.append(r)
+            made: dict[str, dict | None] = {}
             for ours in order:
                 if any(vals.get(m) is None for m in need[ours]):
+                    made[ours] = None
+                    continue
+                sig: dict | None = {}
+                for k, e in self.exprs[ours].items():
+                    v = e(vals)  # type: ignore[arg-type]
+                    if v is None:  # a signal not seen yet (a multiplexed page)
+                        sig = None
+                        break
+                    sig[k] = v
+                made[ours] = sig
+            if not started:  # the node's first frames: all of its messages at once (a four-channel
+                # node stepping before its first BRAKE_STATUS fails: abs_node.inputs)
+                if any(x is None for x in made.values()):
+                    continue
+                started = True
+            for ours in order:
+                sig = made[ours]
+                if sig is None:
                     tr.stale[ours] = tr.stale.get(ours, 0) + 1
                     continue
                 if ours != "WHEEL_SPEEDS" and need[ours]:  # a message with sources: once per new source frame
@@ -552,14 +593,7 @@ class ForeignMap:
                     if last_id.get(ours) == key:
                         continue
                     last_id[ours] = key
-                sig = {}
-                for k, e in self.exprs[ours].items():
-                    v = e(vals)  # type: ignore[arg-type]
-                    if v is None:
-                        break
-                    sig[k] = v
-                else:
-                    out.append(self.encoder.encode(ours, sig, timestamp=t))
+                out.append(self.encoder.encode(ours, sig, timestamp=t))
         tr.ref_t, tr.ref_v = ref_t, ref_v
         return out
 

@@ -2,7 +2,7 @@
 # this project's sensor messages for the four-channel controller (dbc/abs_vehicle.dbc).
 # The worked example of docs/replay-maps.md:
 #   abs-node replay tests/data/rav4/rav4_2019_drive.log.gz --map configs/maps/rav4_2019.yaml \
-#       --config configs/vehicle_replay.yaml --out /tmp/rav4
+#       --config configs/maps/vehicle_abs.yaml --out /tmp/rav4
 dbc: ../../tests/data/rav4/toyota_nodsu_pt.dbc
 channel: can0              # the log holds can0 and can1; the chassis signals are on can0
 gaps: bridge               # the capture is lossy: bridge its gaps (live: let the node time out)
