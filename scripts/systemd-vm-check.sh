@@ -33,12 +33,45 @@ fi
 KERNEL=$(ls -1 /boot/vmlinuz-* | sort -V | tail -n 1)
 t0=$(date +%s)
 echo "systemd-vm: booting $KERNEL with systemd as PID 1 (emulated: about 10 minutes)" >&2
-# HOME: virtme-ng keeps its per-run files (the serial console's unit drop-in) under
-# ~/.cache; here that is inside .vm-systemd. vng starts virtme-run by name: the venv's
-# bin on PATH.
-timeout 2400 env HOME="$RES/home" PATH="$ROOT/.venv/bin:$PATH" "$ROOT/.venv/bin/vng" --systemd --disable-kvm --force-9p \
-  --cpus 2 --memory 2G --cwd "$ROOT" --rwdir "$RES" --run "$KERNEL" \
-  --exec "sh $ROOT/scripts/systemd-vm-inner.sh $ROOT $RES" > "$RES/console.log" 2>&1 < /dev/null || true
+KVM=--disable-kvm
+[ -w /dev/kvm ] && KVM=
+# HOME: virtme-ng keeps its per-run files under ~/.cache (here inside .vm-systemd), among
+# them the directory it puts first on the guest's unit path (SYSTEMD_UNIT_PATH, for its
+# serial-console drop-in). The check's boot unit goes there once vng has made it: the
+# guest's systemd starts it with multi-user.target. (vng --exec cannot be used: it relies
+# on a serial getty that the guest does not start here.) vng starts virtme-run by name:
+# the venv's bin on PATH.
+env HOME="$RES/home" PATH="$ROOT/.venv/bin:$PATH" timeout 2400 "$ROOT/.venv/bin/vng" --systemd $KVM --force-9p \
+  --cpus 2 --memory 2G --cwd "$ROOT" --rwdir "$RES" --run "$KERNEL" --verbose > "$RES/console.log" 2>&1 < /dev/null &
+VNG=$!
+UNITDIR=
+for _ in $(seq 1 1200); do
+  for d in "$RES"/home/.cache/virtme-ng/guest/run-*; do
+    [ -f "$d/serial-getty@.service.d/virtme-ng.conf" ] && UNITDIR=$d
+  done
+  [ -n "$UNITDIR" ] && break
+  kill -0 "$VNG" 2>/dev/null || break
+  sleep 0.1
+done
+if [ -n "$UNITDIR" ]; then
+  cat > "$UNITDIR/abs-systemd-vm-check.service" <<UNITEOF
+[Unit]
+Description=abs-node deployment check under systemd (tests/vm, scripts/systemd-vm-check.sh)
+After=multi-user.target
+
+[Service]
+Type=simple
+ExecStart=/bin/sh $ROOT/scripts/systemd-vm-inner.sh $ROOT $RES
+StandardOutput=journal+console
+StandardError=journal+console
+UNITEOF
+  mkdir -p "$UNITDIR/multi-user.target.wants"
+  ln -s ../abs-systemd-vm-check.service "$UNITDIR/multi-user.target.wants/abs-systemd-vm-check.service"
+else
+  echo "systemd-vm: FAILED: virtme-ng's guest unit directory did not appear (another virtme-ng version?)" >&2
+  kill "$VNG" 2>/dev/null || true
+fi
+wait "$VNG" || true
 echo "systemd-vm: VM finished in $(( $(date +%s) - t0 )) s" >&2
 [ -f "$RES/progress.log" ] && cat "$RES/progress.log" >&2
 if [ -f "$RES/evidence.log" ]; then cat "$RES/evidence.log"; fi

@@ -1,7 +1,9 @@
 #!/bin/sh
 # Runs inside the systemd VM of scripts/systemd-vm-check.sh, as root, with systemd as
-# PID 1 (started by virtme-ng's guest agent on the serial console once the system is
-# up). The guest sees the host's files read-only; $2 is the one writable directory.
+# PID 1: the boot unit abs-systemd-vm-check.service starts it after multi-user.target
+# and the VM powers off when it ends. The guest sees the host's files read-only; $2 is
+# the one writable directory (virtme-ng's --rwdir, mounted here: virtme-ng's own guest
+# agent does not run when systemd is PID 1).
 # tests/vm/test_systemd.py does the rest: the README's deployment steps and the
 # service's life under systemd.
 ROOT=$1
@@ -9,6 +11,9 @@ RES=$2
 export PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin
 export ABS_EMULATED_GUEST=1 ABS_SYSTEMD_GUEST=1 ABS_VM_RESULTS=$RES HOME=$RES/tmp TMPDIR=$RES/tmp \
   PYTHONDONTWRITEBYTECODE=1 NUMBA_CACHE_DIR=$RES/numba MPLCONFIGDIR=$RES/tmp
+trap 'sync; systemctl --no-block poweroff' EXIT
+mount -t 9p -o trans=virtio,version=9p2000.L,msize=131072 virtme.initmount0 "$RES" || { echo "systemd-vm: cannot mount $RES"; exit 1; }
+mkdir -p "$RES/tmp" "$RES/numba"
 cd "$ROOT" || exit 1
 echo "systemd-vm: guest up $(cut -d' ' -f1 /proc/uptime) s, PID 1 $(cat /proc/1/comm)" > "$RES/progress.log"
 # the emulator's numba kernels, compiled once into the cache the plant then loads
@@ -17,6 +22,7 @@ echo "systemd-vm: warm-up done $(cut -d' ' -f1 /proc/uptime) s" >> "$RES/progres
 "$ROOT/.venv/bin/python" -m pytest tests/vm -p no:cacheprovider --basetemp="$RES/tmp/pytest" \
   --junitxml="$RES/junit.xml" -q -rA > "$RES/pytest.out" 2>&1
 echo $? > "$RES/rc"
+cat "$RES/pytest.out" | tail -n 40
 echo "systemd-vm: tests done $(cut -d' ' -f1 /proc/uptime) s" >> "$RES/progress.log"
 journalctl -u abs-node@vcan0.service -u can-link@vcan0.service --no-pager -o short-monotonic > "$RES/journal.txt" 2>&1
 journalctl -b --no-pager -o short-monotonic -p warning > "$RES/journal-warnings.txt" 2>&1

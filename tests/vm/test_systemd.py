@@ -202,9 +202,10 @@ def make_writable(path: str) -> str:
 @pytest.fixture(scope="module")
 def machine():
     assert Path("/proc/1/comm").read_text().strip() == "systemd", "PID 1 is not systemd"
-    p = sh("systemctl is-system-running --wait", check=False, timeout=600)
-    state = p.stdout.strip()
-    assert state in ("running", "degraded"), f"system state {state!r}"
+    # (not --wait: this machine's own services, e.g. a slow e2scrub_reap, may still be starting)
+    state = sh("systemctl is-system-running", check=False).stdout.strip()
+    assert state in ("running", "degraded", "starting"), f"system state {state!r}"
+    assert sh("systemctl is-active multi-user.target", check=False).stdout.strip() == "active"
     failed = sh("systemctl --failed --no-legend --plain", check=False).stdout.strip()
     made = [make_writable(d) for d in ("/etc", "/opt", "/var", "/tmp")]
     sh("systemctl daemon-reload")
@@ -212,7 +213,7 @@ def machine():
     sh("systemd-analyze log-level debug")
     note("### the machine",
          f"PID 1: {Path('/proc/1/comm').read_text().strip()}, {sh('systemctl --version').stdout.splitlines()[0]}, kernel {os.uname().release}",
-         f"system state after boot: {state} ({failed or 'no failed units'})", *made)
+         f"system state: {state} ({failed or 'no failed units'})", *made)
     yield
     sh("systemd-analyze log-level info", check=False)
 
