@@ -31,20 +31,24 @@ class Channel:
         return stem + self.suffix
 
 
+LAYOUTS = (("F", "R"), ("FL", "FR", "RL", "RR"))  # the test cell's two wheels, the car's four
+
+
 def channels_of(signal_names: list[str] | tuple[str, ...]) -> tuple[Channel, ...]:
-    """The channels from the wheel-speed message's signal names, in their order."""
-    out: list[Channel] = []
-    for name in signal_names:
-        if not name.startswith(WHEEL_SPEED_STEM + "_"):
-            continue
-        code = name[len(WHEEL_SPEED_STEM) + 1:]
-        if code not in _NAMES:
-            raise ValueError(f"{name}: a wheel suffix must be one of {', '.join('_' + c for c in _NAMES)}")
+    """The channels of the layout the wheel-speed message's ``WheelSpeed_*`` signals
+    belong to: the test cell's (``_F``, ``_R``) or the car's (``_FL``.. ``_RR``), in that
+    layout's order. A message that lacks one of its layout's wheels still names the
+    layout: the node's DBC check then says which signal is missing."""
+    codes = [n[len(WHEEL_SPEED_STEM) + 1:] for n in signal_names if n.startswith(WHEEL_SPEED_STEM + "_")]
+    layout = next((lay for lay in LAYOUTS if codes and set(codes) <= set(lay)), None)
+    if layout is None:
+        found = ", ".join(f"{WHEEL_SPEED_STEM}_{c}" for c in codes) or "none"
+        raise ValueError(f"the wheel-speed signals ({found}) are neither the test cell's two (_F, _R) nor a car's four (_FL, _FR, _RL, _RR)")
+    out = []
+    for i, code in enumerate(layout):
         axle = "front" if code[0] == "F" else "rear"
         side = {"L": "left", "R": "right"}.get(code[1:], "")
-        out.append(Channel(len(out), "_" + code, _NAMES[code], axle, side))
-    if len(out) not in (2, 4):
-        raise ValueError(f"the wheel-speed message has {len(out)} {WHEEL_SPEED_STEM}_* signals: 2 (front, rear) or 4 (FL, FR, RL, RR) are supported")
+        out.append(Channel(i, "_" + code, _NAMES[code], axle, side))
     return tuple(out)
 
 
