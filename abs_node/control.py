@@ -37,6 +37,7 @@ from .config import AbsConfig
 BRAKE = 0
 SPIN = 1
 MAX_HOLD = 3  # periods a stale wheel speed may hold the valves before the law steps anyway
+COLLAPSE_MARGIN = 0.1  # slip beyond the target (at least half the target more) at which a release goes on between edges
 
 
 @dataclass
@@ -208,11 +209,13 @@ class SlipLaw:
             return u
         st.held += 1
         st.held_s = since
-        if st.u < 0.0 and inp.lam < inp.target:
-            # no new tooth edge while a release is under way on a wheel slipping beyond
-            # its target: the wheel has turned less than a tooth, so it is no faster than
-            # its last reading and its slip at least as deep; holding here would let a
-            # wheel that collapses (a mu drop) lock between edges. Keep releasing.
+        if st.u < 0.0 and inp.lam < inp.target - max(COLLAPSE_MARGIN, 0.5 * abs(inp.target)):
+            # no new tooth edge while a release is under way on a wheel slipping far beyond
+            # its target (collapsing: a mu drop): the wheel has turned less than a tooth, so
+            # it is no faster than its last reading and its slip at least as deep; holding
+            # here let such a wheel lock between edges. Keep releasing. (Near the target the
+            # hold stays: a slow wheel at a deep target sees few edges, and releasing on
+            # through them made its slip swing.)
             return self.continue_release(st, inp.tb_max, inp.dt, gain_x(st.mode, inp.x1, inp.x2, inp.lam), self.measurement_delay(inp.x2, inp.dt))
         return self.hold(st)
 

@@ -58,6 +58,7 @@ class Inputs:
         self.radii = tuple(cfg.axle(c.axle).radius_m for c in self.ch)
         self.speed_sigs = tuple(c.sig("WheelSpeed") for c in self.ch)
         self.caliper_sigs = tuple(c.sig("CaliperPressure") for c in self.ch)
+        self.zero = (0.0,) * self.n  # a channel's value before its message came
         self.caliper = cfg.estimator.pressure_source == "caliper"
         c = cfg.controller
         self.edges_per_rev = c.wheel_edges_per_rev
@@ -82,11 +83,12 @@ class Inputs:
                 dt = min(max((t - self.last_trigger_ns) / 1e9, self.dt_min), self.dt_max)
             self.last_trigger_ns = t
         ws, vm, bs = parser.values("WHEEL_SPEEDS"), parser.values("VEHICLE_MOTION"), parser.values("BRAKE_STATUS")
+        zero = self.zero
         if not bs:
-            return Measurements(fresh, False, dt)
+            return Measurements(fresh, False, dt, zero, zero, pressure_bar=zero)
         pressure = tuple(bs[s] for s in self.caliper_sigs) if self.caliper else (bs["MasterCylPressure"],) * self.n
         if not (ws and vm):
-            return Measurements(fresh, False, dt, pressure_bar=pressure)
+            return Measurements(fresh, False, dt, zero, zero, pressure_bar=pressure)
         om = tuple(ws[s] for s in self.speed_sigs)
         r = self.radii
         # (positional: the field order of Measurements; this runs every cycle)

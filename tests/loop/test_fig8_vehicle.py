@@ -112,3 +112,15 @@ def test_a_car_log_replays_bit_exact(tmp_path):
     assert p.returncode == 0, p.stderr[-1500:]
     out = p.stdout + p.stderr
     assert "AGREE" in out and "bit-exact yes" in out, out[-800:]
+
+
+def test_a_four_channel_node_steps_before_its_brake_frames_came():
+    # a car's node whose wheel-speed frame arrives first (live, or a capture's start)
+    from abs_node.config import load_abs
+    from abs_node.node import AbsNode
+
+    node = AbsNode(load_abs(None, {"dbc": "dbc/abs_vehicle.dbc"}))
+    assert node.n == 4
+    frames = node.step(0)
+    assert [f.arbitration_id for f in frames][-1] == node.contract.message("VALVE_CMD").frame_id
+    assert node.sup.state == "INIT"
