@@ -33,15 +33,13 @@ fi
 KERNEL=$(ls -1 /boot/vmlinuz-* | sort -V | tail -n 1)
 t0=$(date +%s)
 echo "systemd-vm: booting $KERNEL with systemd as PID 1 (emulated: about 10 minutes)" >&2
-KVM=--disable-kvm
-[ -w /dev/kvm ] && KVM=
 # HOME: virtme-ng keeps its per-run files under ~/.cache (here inside .vm-systemd), among
 # them the directory it puts first on the guest's unit path (SYSTEMD_UNIT_PATH, for its
 # serial-console drop-in). The check's boot unit goes there once vng has made it: the
 # guest's systemd starts it with multi-user.target. (vng --exec cannot be used: it relies
 # on a serial getty that the guest does not start here.) vng starts virtme-run by name:
 # the venv's bin on PATH.
-env HOME="$RES/home" PATH="$ROOT/.venv/bin:$PATH" timeout 2400 "$ROOT/.venv/bin/vng" --systemd $KVM --force-9p \
+env HOME="$RES/home" PATH="$ROOT/.venv/bin:$PATH" timeout 2400 "$ROOT/.venv/bin/vng" --systemd --disable-kvm --force-9p \
   --cpus 2 --memory 2G --cwd "$ROOT" --rwdir "$RES" --run "$KERNEL" --verbose > "$RES/console.log" 2>&1 < /dev/null &
 VNG=$!
 UNITDIR=
