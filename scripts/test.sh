@@ -1,6 +1,7 @@
 #!/usr/bin/env bash
 # Set everything up and run the whole test suite: the tests that need no vcan here,
-# then the vcan tests (directly where vcan0 can exist, else inside a virtme-ng VM).
+# then the vcan tests (directly where vcan0 can exist, else inside a virtme-ng VM), then
+# the deployment under systemd as PID 1 (tests/vm, in a VM of its own; SYSTEMD_VM=0 skips it).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 bash scripts/setup.sh
@@ -9,3 +10,7 @@ bash scripts/setup.sh
 # happens to be on the caller's PATH (an activated venv, ~/.local/bin, pyenv shims)
 env -i HOME="$HOME" PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin LANG=C.UTF-8 \
   ${VCAN_K:+VCAN_K="$VCAN_K"} bash scripts/vcan-tests.sh
+if [ "${SYSTEMD_VM:-1}" != 0 ]; then
+  env -i HOME="$HOME" PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin LANG=C.UTF-8 \
+    bash scripts/systemd-vm-check.sh
+fi

@@ -198,3 +198,21 @@ def test_realtime_options_refused_with_one_warning(udp_port):
     assert len(warnings) == 1, err
     assert "SCHED_FIFO 20 (not permitted)" in warnings[0] and "locked memory" in warnings[0]
     assert "granted: gc frozen; refused: SCHED_FIFO 20 (not permitted), locked memory" in _summary(err)
+
+
+# ---------------------------------------------------------------- the systemd VM check
+
+
+def test_the_systemd_vm_tests_run_in_ci_and_only_in_their_vm():
+    """CI (scripts/test.sh, from .ci/run) runs the deployment under systemd as PID 1 in a
+    VM of its own; here, without systemd as PID 1 in that VM, tests/vm is not collected
+    (those tests install units and change the machine)."""
+    assert "bash scripts/systemd-vm-check.sh" in (ROOT / "scripts" / "test.sh").read_text()
+    assert "bash scripts/test.sh" in (ROOT / ".ci" / "run").read_text()
+    env = {k: v for k, v in os.environ.items() if k != "ABS_SYSTEMD_GUEST"}
+    p = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q", "-p", "no:cacheprovider", "tests/vm"],
+                       cwd=ROOT, capture_output=True, text=True, env=env, timeout=120)
+    assert p.returncode == 5 and "no tests collected" in p.stdout, p.stdout  # 5: nothing collected
+    p = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q", "-p", "no:cacheprovider", "tests/vm"],
+                       cwd=ROOT, capture_output=True, text=True, env=dict(env, ABS_SYSTEMD_GUEST="1"), timeout=120)
+    assert p.returncode == 0 and "test_watchdog_restarts_a_stopped_loop_and_the_plant_fails_safe" in p.stdout, p.stdout
