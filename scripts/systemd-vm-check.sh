@@ -55,7 +55,7 @@ if [ -n "$UNITDIR" ]; then
   cat > "$UNITDIR/abs-systemd-vm-check.service" <<UNITEOF
 [Unit]
 Description=abs-node deployment check under systemd (tests/vm, scripts/systemd-vm-check.sh)
-After=multi-user.target
+After=basic.target
 
 [Service]
 Type=simple
@@ -63,6 +63,11 @@ ExecStart=/bin/sh $ROOT/scripts/systemd-vm-inner.sh $ROOT $RES
 StandardOutput=journal+console
 StandardError=journal+console
 UNITEOF
+  # at boot systemd-tmpfiles would walk all of the host's /tmp (read-only here, so it
+  # cannot empty it, but a big /tmp takes minutes over 9p in the emulated guest)
+  mkdir -p "$UNITDIR/systemd-tmpfiles-setup.service.d"
+  printf '[Service]\nExecStart=\nExecStart=systemd-tmpfiles --create --remove --boot --exclude-prefix=/dev --exclude-prefix=/tmp --exclude-prefix=/var/tmp\n' \
+    > "$UNITDIR/systemd-tmpfiles-setup.service.d/abs-vm.conf"
   mkdir -p "$UNITDIR/multi-user.target.wants"
   ln -s ../abs-systemd-vm-check.service "$UNITDIR/multi-user.target.wants/abs-systemd-vm-check.service"
 else

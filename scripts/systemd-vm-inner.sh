@@ -1,6 +1,6 @@
 #!/bin/sh
 # Runs inside the systemd VM of scripts/systemd-vm-check.sh, as root, with systemd as
-# PID 1: the boot unit abs-systemd-vm-check.service starts it after multi-user.target
+# PID 1: the boot unit abs-systemd-vm-check.service starts it once basic.target is reached
 # and the VM powers off when it ends. The guest sees the host's files read-only; $2 is
 # the one writable directory (virtme-ng's --rwdir, mounted here: virtme-ng's own guest
 # agent does not run when systemd is PID 1).

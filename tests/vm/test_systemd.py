@@ -205,7 +205,7 @@ def machine():
     # (not --wait: this machine's own services, e.g. a slow e2scrub_reap, may still be starting)
     state = sh("systemctl is-system-running", check=False).stdout.strip()
     assert state in ("running", "degraded", "starting"), f"system state {state!r}"
-    assert sh("systemctl is-active multi-user.target", check=False).stdout.strip() == "active"
+    assert sh("systemctl is-active basic.target", check=False).stdout.strip() == "active"
     failed = sh("systemctl --failed --no-legend --plain", check=False).stdout.strip()
     made = [make_writable(d) for d in ("/etc", "/opt", "/var", "/tmp")]
     sh("systemctl daemon-reload")
