@@ -31,6 +31,9 @@ if [ ${#need[@]} -gt 0 ]; then
 fi
 [ -x "$ROOT/.venv/bin/vng" ] || "$PY" -m pip install -q --disable-pip-version-check -e ".[vm]"
 KERNEL=$(ls -1 /boot/vmlinuz-* | sort -V | tail -n 1)
+# the emulator's numba kernels, compiled here for a generic x86-64 (a cache the emulated
+# guest's CPU can load: compiling them there takes minutes)
+NUMBA_CACHE_DIR="$RES/numba" NUMBA_CPU_NAME=generic "$PY" -c "from plant_node import core; core.warm_up()" > "$RES/warmup-host.out" 2>&1
 t0=$(date +%s)
 echo "systemd-vm: booting $KERNEL with systemd as PID 1 (emulated: about 10 minutes)" >&2
 # HOME: virtme-ng keeps its per-run files under ~/.cache (here inside .vm-systemd), among

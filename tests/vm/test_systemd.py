@@ -185,9 +185,9 @@ def make_writable(path: str) -> str:
     keep = []
     for i, sub in enumerate(_mounts_below(path)):
         k = base / f"keep{i}"
-        k.mkdir(exist_ok=True)
-        if Path(sub).is_file():
-            k.rmdir()
+        if Path(sub).is_dir():
+            k.mkdir(exist_ok=True)
+        else:  # a file or a device (virtme-ng's /etc/fstab is /dev/null bound over it)
             k.touch()
         sh(f"mount --bind '{sub}' '{k}'")
         keep.append((sub, k))
