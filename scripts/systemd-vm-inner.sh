@@ -9,17 +9,21 @@
 ROOT=$1
 RES=$2
 export PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin
-export ABS_EMULATED_GUEST=1 ABS_SYSTEMD_GUEST=1 ABS_VM_RESULTS=$RES HOME=$RES/tmp TMPDIR=$RES/tmp \
-  PYTHONDONTWRITEBYTECODE=1 NUMBA_CACHE_DIR=$RES/numba NUMBA_CPU_NAME=generic MPLCONFIGDIR=$RES/tmp
+# scratch files in the guest's memory (/run): an unlinked open file on the 9p result
+# directory cannot be read back (pytest's output capture uses such files)
+SCRATCH=/run/abs-vm-scratch
+mkdir -p "$SCRATCH"
+export ABS_EMULATED_GUEST=1 ABS_SYSTEMD_GUEST=1 ABS_VM_RESULTS=$RES HOME=$SCRATCH TMPDIR=$SCRATCH \
+  PYTHONDONTWRITEBYTECODE=1 NUMBA_CACHE_DIR=$RES/numba NUMBA_CPU_NAME=generic MPLCONFIGDIR=$SCRATCH
 trap 'sync; systemctl --no-block poweroff' EXIT
 mount -t 9p -o trans=virtio,version=9p2000.L,msize=131072 virtme.initmount0 "$RES" || { echo "systemd-vm: cannot mount $RES"; exit 1; }
-mkdir -p "$RES/tmp" "$RES/numba"
+mkdir -p "$RES/numba"
 cd "$ROOT" || exit 1
 echo "systemd-vm: guest up $(cut -d' ' -f1 /proc/uptime) s, PID 1 $(cat /proc/1/comm)" > "$RES/progress.log"
 # the emulator's numba kernels: the host compiled them for a generic CPU; loading them here
 "$ROOT/.venv/bin/python" -c "from plant_node import core; core.warm_up()" > "$RES/warmup.out" 2>&1
 echo "systemd-vm: warm-up done $(cut -d' ' -f1 /proc/uptime) s" >> "$RES/progress.log"
-"$ROOT/.venv/bin/python" -m pytest tests/vm -p no:cacheprovider --basetemp="$RES/tmp/pytest" \
+"$ROOT/.venv/bin/python" -m pytest tests/vm -p no:cacheprovider --basetemp="$SCRATCH/pytest" \
   --junitxml="$RES/junit.xml" -q -rA > "$RES/pytest.out" 2>&1
 echo $? > "$RES/rc"
 cat "$RES/pytest.out" | tail -n 40
