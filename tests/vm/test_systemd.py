@@ -234,7 +234,13 @@ def installed(machine):
     cfg = ETC / "abs_node.yaml"
     text = cfg.read_text()
     assert "cpu: null" in text and "authenticate_commands: false" in text
-    cfg.write_text(text.replace("cpu: null", "cpu: 1").replace("authenticate_commands: false", "authenticate_commands: true"))
+    assert "recovery: latched" in text and "\nwire:" not in text
+    cfg.write_text(
+        text.replace("cpu: null", "cpu: 1").replace("authenticate_commands: false", "authenticate_commands: true")
+        # the emulated guest is about ten times slower than a machine this config is for: the loop
+        # overruns its 2 ms deadline all the time (counted, not a fault here) and the plant's frames come late
+        .replace("recovery: latched", "recovery: latched\n  overrun_cycles: 1000000") + "\nwire:\n  timeout_cycles: 20\n"
+    )
     sh(f"install -m 600 {ROOT}/configs/keys/demo_cmd.key {ETC}/cmd.key")
     dropin = Path("/etc/systemd/system/abs-node@.service.d")
     dropin.mkdir(parents=True, exist_ok=True)
@@ -247,7 +253,7 @@ def installed(machine):
         extra = f"; the checkout is under /tmp: drop-in BindReadOnlyPaths={ROOT}"
     sh("systemctl daemon-reload")
     note("### install (README step 2)", f"$ ENV={VENV} deploy/install.sh   ({mono() - t0:.1f} s)", *p.stdout.strip().splitlines(),
-         f"edits: {cfg}: cpu: 1, security.authenticate_commands: true; {ETC}/cmd.key (600); drop-in {dropin}/key.conf: LoadCredential=cmd.key:/etc/abs-node/cmd.key{extra}")
+         f"edits: {cfg}: cpu: 1, security.authenticate_commands: true (for the emulated guest: supervisor.overrun_cycles 1000000, wire.timeout_cycles 20); {ETC}/cmd.key (600); drop-in {dropin}/key.conf: LoadCredential=cmd.key:/etc/abs-node/cmd.key{extra}")
     return cfg
 
 
@@ -370,35 +376,6 @@ def test_realtime_grants_seen_from_inside_the_service(service):
          f"StatusText: {show('StatusText')['StatusText']}")
 
 
-def test_frames_that_wait_in_the_receive_queue_are_late(service):
-    """The loop stopped for 0.25 s (below the watchdog's 2 s): the trigger frames wait in
-    the socket's receive queue, and their kernel timestamps make the cycles that answer
-    them late (ABS_TIMING.LateCycles), although the loop answers each at once."""
-    rec = service["rec"]
-    pid = main_pid()
-    time.sleep(1.0)
-    t0 = mono()
-    before = rec.between("ABS_TIMING", t0 - 1.0, t0)
-    assert before, "no ABS_TIMING"
-    late0 = int(before[-1][1]["LateCycles"])
-    os.kill(pid, signal.SIGSTOP)
-    time.sleep(0.25)
-    os.kill(pid, signal.SIGCONT)
-    time.sleep(2.0)
-    after = rec.between("ABS_TIMING", t0 + 0.3, mono())
-    assert after and main_pid() == pid
-    late1 = int(after[-1][1]["LateCycles"])
-    worst = float(after[-1][1]["WorstLateness"])
-    # 50 triggers in 0.25 s: those that waited more than the 2 ms deadline are late
-    assert late1 - late0 >= 30, (late0, late1)
-    assert worst >= 65_000  # (the signal saturates at 65.535 ms)
-    gap = [t for t, _ in rec.raw("VALVE_CMD", t0 - 0.1, t0 + 1.0)]
-    longest = max(b - a for a, b in zip(gap, gap[1:]))
-    note("### receive timestamps: the loop stopped 0.25 s, its frames waited in the kernel's queue",
-         f"ABS_TIMING.LateCycles {late0} -> {late1} (+{late1 - late0}), WorstLateness {worst:.0f} us (saturated), longest VALVE_CMD gap {longest * 1000:.0f} ms",
-         "states after: " + ", ".join(sorted({f'{s} {f}' for _, s, f in abs_states(rec, t0, mono())})))
-
-
 def test_watchdog_restarts_a_stopped_loop_and_the_plant_fails_safe(service):
     rec = service["rec"]
     pid = main_pid()
@@ -465,6 +442,38 @@ def test_freshness_file_survives_the_restart(service):
          f"VALVE_CMD_AUTH.FreshnessLow on the bus: {len(fv)} frames, every step ahead (1..32767 mod 2^16), jumps at restarts: {jumps}")
 
 
+def test_frames_that_wait_in_the_receive_queue_are_late(service):
+    """The loop stopped for 0.25 s (below the watchdog's 2 s): the trigger frames wait in
+    the socket's receive queue, and their kernel timestamps make the cycles that answer
+    them late (ABS_TIMING.LateCycles), although the loop answers each at once."""
+    rec = service["rec"]
+    pid = main_pid()
+    time.sleep(1.0)
+    t0 = mono()
+    before = rec.between("ABS_TIMING", t0 - 1.0, t0)
+    assert before, "no ABS_TIMING"
+    late0 = int(before[-1][1]["LateCycles"])
+    os.kill(pid, signal.SIGSTOP)
+    time.sleep(0.25)
+    os.kill(pid, signal.SIGCONT)
+    time.sleep(2.0)
+    after = rec.between("ABS_TIMING", t0 + 0.3, mono())
+    assert after and main_pid() == pid
+    late1 = int(after[-1][1]["LateCycles"])
+    worst = float(after[-1][1]["WorstLateness"])
+    # the 50 triggers of the 0.25 s waited up to 250 ms: all late, answered within a few hundred ms
+    # (the emulated loop is late by itself too, about 25 cycles a second)
+    soon = [d for t, d in rec.between("ABS_TIMING", t0 + 0.3, t0 + 0.9)]
+    assert soon and int(soon[-1]["LateCycles"]) - late0 >= 40, (late0, [int(d["LateCycles"]) for d in soon])
+    assert worst >= 65_000  # (the signal saturates at 65.535 ms)
+    service["queue_stop_pid"] = pid
+    gap = [t for t, _ in rec.raw("VALVE_CMD", t0 - 0.1, t0 + 1.0)]
+    longest = max(b - a for a, b in zip(gap, gap[1:]))
+    note("### receive timestamps: the loop stopped 0.25 s, its frames waited in the kernel's queue",
+         f"ABS_TIMING.LateCycles {late0} -> {int(soon[-1]['LateCycles'])} within 0.9 s of the stop, {late1} after 2.25 s, WorstLateness {worst:.0f} us (saturated), longest VALVE_CMD gap {longest * 1000:.0f} ms",
+         "states after: " + ", ".join(sorted({f'{s} {f}' for _, s, f in abs_states(rec, t0, mono())})))
+
+
 def test_systemctl_stop_sends_a_last_passive_command_and_exits_clean(service):
     rec = service["rec"]
     pid = main_pid()
@@ -481,6 +490,10 @@ def test_systemctl_stop_sends_a_last_passive_command_and_exits_clean(service):
     summary = first(j, r"^abs-node: robust law")
     queue = first(j, r"receive queue \(kernel timestamps\)")
     assert summary and queue
+    # this process was stopped for 0.25 s (the receive queue test): its frames waited that long
+    assert service.get("queue_stop_pid") == pid
+    queue_max_us = float(re.search(r"max (\d+) us", queue[1]).group(1))
+    assert queue_max_us >= 200_000, queue[1]
     time.sleep(0.5)
     cmds = rec.between("VALVE_CMD", t0 - 0.5)
     assert cmds, "no VALVE_CMD around the stop"
