@@ -237,8 +237,11 @@ def installed(machine):
     assert "recovery: latched" in text and "\nwire:" not in text
     cfg.write_text(
         text.replace("cpu: null", "cpu: 1").replace("authenticate_commands: false", "authenticate_commands: true")
-        # the emulated guest is about ten times slower than a machine this config is for: the loop
-        # overruns its 2 ms deadline all the time (counted, not a fault here) and the plant's frames come late
+        .replace("period_ms: 5.0", "period_ms: 15.0")
+        # the emulated guest is about ten times slower than a machine this config is for: a 15 ms
+        # period (as the shipped *_15ms scenarios; at 5 ms the emulated plant falls seconds behind),
+        # the loop overruns its 2 ms deadline all the time (counted, not a fault here) and the plant's
+        # frames come late
         .replace("recovery: latched", "recovery: latched\n  overrun_cycles: 1000000") + "\nwire:\n  timeout_cycles: 20\n"
     )
     sh(f"install -m 600 {ROOT}/configs/keys/demo_cmd.key {ETC}/cmd.key")
@@ -253,7 +256,7 @@ def installed(machine):
         extra = f"; the checkout is under /tmp: drop-in BindReadOnlyPaths={ROOT}"
     sh("systemctl daemon-reload")
     note("### install (README step 2)", f"$ ENV={VENV} deploy/install.sh   ({mono() - t0:.1f} s)", *p.stdout.strip().splitlines(),
-         f"edits: {cfg}: cpu: 1, security.authenticate_commands: true (for the emulated guest: supervisor.overrun_cycles 1000000, wire.timeout_cycles 20); {ETC}/cmd.key (600); drop-in {dropin}/key.conf: LoadCredential=cmd.key:/etc/abs-node/cmd.key{extra}")
+         f"edits: {cfg}: cpu: 1, security.authenticate_commands: true (for the emulated guest: period_ms 15, supervisor.overrun_cycles 1000000, wire.timeout_cycles 20); {ETC}/cmd.key (600); drop-in {dropin}/key.conf: LoadCredential=cmd.key:/etc/abs-node/cmd.key{extra}")
     return cfg
 
 
@@ -267,7 +270,7 @@ def service(installed):
     scen = RES / "systemd_vm_cell.yaml"
     scen.write_text(
         "description: \"the systemd VM test: the cell at speed, braked for a while every 16 s, authenticated commands\"\n"
-        "period_ms: 5.0\nduration_s: 3600.0\nend: duration\ninitial_speed_mps: 17.88\n"
+        "period_ms: 15.0\nduration_s: 3600.0\nend: duration\ninitial_speed_mps: 17.88\n"
         "pedal: {apply_at_s: 2.0, ramp_s: 0.05, release_at_s: 4.0, repeat_s: 16.0, respin_s: 5.0}\n"
         "surfaces: {front: dry_drum, rear: dry_drum}\n"
         f"plant:\n  security: {{authenticate_commands: true, key_file: {ROOT}/configs/keys/demo_cmd.key}}\n"
@@ -388,6 +391,7 @@ def test_watchdog_restarts_a_stopped_loop_and_the_plant_fails_safe(service):
     t_up = mono()
     s = show("NRestarts", "ExecMainStartTimestampMonotonic", "Result")
     t_exec = int(s["ExecMainStartTimestampMonotonic"]) / 1e6
+    service["fresh"] = [(fresh_before, int((STATE / "freshness").read_text()))]
     j = journal(t_stop - 1)
     wd = first(j, r"Watchdog timeout \(limit 2s\)")
     killed = first(j, r"Main process exited, code=(dumped|killed), status=6/ABRT")
@@ -461,10 +465,9 @@ def test_frames_that_wait_in_the_receive_queue_are_late(service):
     assert after and main_pid() == pid
     late1 = int(after[-1][1]["LateCycles"])
     worst = float(after[-1][1]["WorstLateness"])
-    # the 50 triggers of the 0.25 s waited up to 250 ms: all late, answered within a few hundred ms
-    # (the emulated loop is late by itself too, about 25 cycles a second)
+    # the 16 triggers of the 0.25 s waited up to 250 ms: all late, answered within a few hundred ms
     soon = [d for t, d in rec.between("ABS_TIMING", t0 + 0.3, t0 + 0.9)]
-    assert soon and int(soon[-1]["LateCycles"]) - late0 >= 40, (late0, [int(d["LateCycles"]) for d in soon])
+    assert soon and int(soon[-1]["LateCycles"]) - late0 >= 14, (late0, [int(d["LateCycles"]) for d in soon])
     assert worst >= 65_000  # (the signal saturates at 65.535 ms)
     service["queue_stop_pid"] = pid
     gap = [t for t, _ in rec.raw("VALVE_CMD", t0 - 0.1, t0 + 1.0)]
@@ -551,7 +554,7 @@ def test_a_crash_restarts_and_the_start_limit_stops_a_crash_loop(service):
                 pass
         time.sleep(0.05)
     s = show("ActiveState", "SubState", "Result", "NRestarts", "MainPID")
-    assert s["ActiveState"] == "failed" and s["Result"] == "start-limit-hit", s
+    assert s["ActiveState"] == "failed", s  # (Result stays that of the last failure, 'signal', in systemd 252)
     t_failed = mono()
     time.sleep(5.0)
     assert show("ActiveState")["ActiveState"] == "failed" and int(show("MainPID")["MainPID"]) == 0  # no further starts
@@ -561,7 +564,7 @@ def test_a_crash_restarts_and_the_start_limit_stops_a_crash_loop(service):
     assert 2 <= len(killed) <= 6
     note("### crash loop: every new process SIGKILLed",
          f"{len(killed)} processes killed in {t_failed - t_loop:.1f} s; then {hit[1]}",
-         f"ActiveState {s['ActiveState']}, Result {s['Result']} (StartLimitBurst 5 in StartLimitIntervalSec 60); still failed 5 s later, no new process")
+         f"ActiveState {s['ActiveState']} (StartLimitBurst 5 in StartLimitIntervalSec 60); still failed 5 s later, no new process")
     # the operator's way back
     sh(f"systemctl reset-failed {UNIT} && systemctl start {UNIT}", timeout=900)
     assert show("ActiveState")["ActiveState"] == "active"
