@@ -42,9 +42,12 @@ echo "systemd-vm: booting $KERNEL with systemd as PID 1 (emulated: about 10 minu
 # guest's systemd starts it with multi-user.target. (vng --exec cannot be used: it relies
 # on a serial getty that the guest does not start here.) vng starts virtme-run by name:
 # the venv's bin on PATH.
-env HOME="$RES/home" PATH="$ROOT/.venv/bin:$PATH" timeout 2400 "$ROOT/.venv/bin/vng" --systemd --disable-kvm --force-9p \
+env HOME="$RES/home" PATH="$ROOT/.venv/bin:$PATH" "$ROOT/.venv/bin/vng" --systemd --disable-kvm --force-9p \
   --cpus 2 --memory 2G --cwd "$ROOT" --rwdir "$RES" --run "$KERNEL" --verbose > "$RES/console.log" 2>&1 < /dev/null &
 VNG=$!
+# at most 40 minutes (a hung guest)
+( sleep 2400; kill "$VNG" 2>/dev/null ) &
+LIMIT=$!
 UNITDIR=
 for _ in $(seq 1 1200); do
   for d in "$RES"/home/.cache/virtme-ng/guest/run-*; do
@@ -78,6 +81,7 @@ else
   kill "$VNG" 2>/dev/null || true
 fi
 wait "$VNG" || true
+kill "$LIMIT" 2>/dev/null || true
 echo "systemd-vm: VM finished in $(( $(date +%s) - t0 )) s" >&2
 [ -f "$RES/progress.log" ] && cat "$RES/progress.log" >&2
 if [ -f "$RES/evidence.log" ]; then cat "$RES/evidence.log"; fi
