@@ -70,6 +70,7 @@ def _log_lines(path: Path) -> int:
 
 UDP = ["-i", "udp_multicast", "--bus-kwargs", "port={PORT}"]
 LONG = "{T}/long.yaml"  # a 30 s lock-step scenario (stop, then standing)
+ENDLESS = "{T}/endless.yaml"  # 600 s: a lock-step run that is certainly still going when it is interrupted
 
 
 def two_runs_into_one_out(env: Env) -> tuple[int, str]:
@@ -106,7 +107,7 @@ def second_plant_joins_a_run(env: Env) -> tuple[int, str]:
 
 
 def interrupted_run_replays_agree(env: Env) -> tuple[int, str]:
-    a = _popen("abs-testcell", ["run", LONG, "--out", "{T}/ctrlc", "--no-plot"], env)
+    a = _popen("abs-testcell", ["run", ENDLESS, "--out", "{T}/ctrlc", "--no-plot"], env)
     _wait_for(lambda: _log_lines(env.tmp / "ctrlc" / "run.log") > 3000, 90, "the run's log")
     a.send_signal(signal.SIGINT)
     o, e = a.communicate(timeout=60)
@@ -243,6 +244,7 @@ def env(tmp_path_factory) -> Env:
         "plant_short_wait.yaml": "timing: {lockstep_wait_ms: 300}\n",
         "deep.yaml": "[" * 5000 + "]" * 5000 + "\n",
         "long.yaml": "duration_s: 30\nend: duration\npedal: {apply_at_s: 1.5, ramp_s: 0.05}\n",
+        "endless.yaml": "duration_s: 600\nend: duration\npedal: {apply_at_s: 1.5, ramp_s: 0.05}\n",
         "typo_fault.yaml": "faults:\n  - {kind: counter_frozen, message: WHEEL_SPEDS, at_s: 2.0}\n",
         "undeclared_fault.yaml": "pedal: {apply_at_s: 1.5}\nfaults:\n  - {kind: wheel_quality, at_s: 2.2, duration_s: 0.1}\n",
         "declared_fault.yaml": "pedal: {apply_at_s: 1.5}\nfaults:\n  - {kind: wheel_quality, at_s: 2.2, duration_s: 0.1}\nexpect_faults: [WHEEL_SPEED_QUALITY]\n",
