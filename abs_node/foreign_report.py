@@ -68,11 +68,16 @@ def run_foreign(path: str | Path, cfg: AbsConfig, contract: Contract, fmap: Fore
         res = replay(iter(frames), ncfg, contract, None, sim_clock=False, status_frames=True)
     else:
         res = ReplayResult(clock="wall")
+    account(res, tr)
+    return ForeignRun(fmap, tr, ncfg, res, frames, bridge)
+
+
+def account(res: ReplayResult, tr: Trace) -> None:
+    """The replay's counts in terms of the foreign frames read (not this project's it made)."""
     res.frames = tr.frames
     res.t0 = tr.t0
     res.untranslated = tr.untranslated
     res.error_frames = tr.other
-    return ForeignRun(fmap, tr, ncfg, res, frames, bridge)
 
 
 def _segments(t: list[float], v: list[Any]) -> list[tuple[float, float, Any]]:
@@ -280,7 +285,7 @@ def summary_line(rep: dict[str, Any]) -> str:
 
 
 def write_markdown(rep: dict[str, Any], path: Path) -> None:
-    L = [f"# Replay of {rep.get('log', '')} on a foreign bus", "",
+    L = [f"# {rep.get('title') or 'Replay of ' + rep.get('log', '') + ' on a foreign bus'}", "",
          f"Map `{rep['map']}` (foreign DBC {rep['foreign_dbc']}, channel {rep['channel'] or 'all'}); profile `{rep['profile']}`, "
          f"period {rep['period_ms']:g} ms, node timeout {rep['node_timeout_ms']:g} ms; {rep['duration_s']:.1f} s of log.", "",
          "## Summary", "", summary_line(rep), "", "## Sources", "",
@@ -363,4 +368,4 @@ def fail_reasons(rep: dict[str, Any], fail_on: list[str]) -> list[str]:
     return out
 
 
-__all__ = ["ForeignRun", "build_report", "fail_reasons", "node_config", "run_foreign", "summary_line", "write_markdown", "write_png"]
+__all__ = ["ForeignRun", "account", "build_report", "fail_reasons", "node_config", "run_foreign", "summary_line", "write_markdown", "write_png"]

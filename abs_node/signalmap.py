@@ -402,51 +402,81 @@ class ForeignMap:
         return e
 
     # -- the log
-    def read(self, messages: Iterable[can.Message]) -> "Trace":
+    def _take(self, tr: Trace, cache: dict[str, dict], m: can.Message, channel: str | None) -> tuple[SourceMsg, dict, dict] | None:
+        """One frame, offline or live: counted, filtered by channel, decoded and checked with
+        the foreign bus's checksum; the source, the frame's values and the source's merged
+        values (a multiplexed page updates its own) if it passed, else None."""
+        tr.frames += 1
+        if tr.t0 is None:
+            tr.t0 = m.timestamp
+        tr.t_last = m.timestamp
+        if m.is_error_frame or m.is_remote_frame:
+            tr.other += 1
+            return None
+        if channel is not None and str(m.channel) != channel:
+            tr.other_channel += 1
+            return None
+        tr.times.append(m.timestamp)
+        tr.by_id.setdefault(m.arbitration_id, array("d")).append(m.timestamp)
+        s = self.by_id.get(m.arbitration_id)
+        if s is None or m.is_extended_id:
+            tr.untranslated += 1
+            return None
+        t = m.timestamp
+        data = bytes(m.data)
+        s.times.append(t)
+        try:
+            vals = s.msg.decode(data, decode_choices=False, allow_truncated=False)
+        except Exception as exc:  # noqa: BLE001 - a damaged foreign frame
+            s.rejected.append((t, f"cannot decode: {str(exc).splitlines()[0][:60]}", data.hex()))
+            return None
+        if s.checksum is not None:
+            want = CHECKSUMS[s.checksum["kind"]](m.arbitration_id, data)
+            if int(vals[s.checksum["signal"]]) != want:
+                s.rejected.append((t, f"checksum {s.checksum['kind']}: {int(vals[s.checksum['signal']])} instead of {want}", data.hex()))
+                return None
+        merged = cache[s.name]
+        merged.update(vals)
+        return s, vals, merged
+
+    def read(self, messages: Iterable[can.Message]) -> Trace:
         """First pass: every frame checked, decoded and kept per source message."""
         tr = Trace()
         cache: dict[str, dict] = {n: {} for n in self.sources}
         for m in messages:
-            tr.frames += 1
-            if tr.t0 is None:
-                tr.t0 = m.timestamp
-            tr.t_last = m.timestamp
-            if m.is_error_frame or m.is_remote_frame:
-                tr.other += 1
+            got = self._take(tr, cache, m, self.channel)
+            if got is None:
                 continue
-            if self.channel is not None and str(m.channel) != self.channel:
-                tr.other_channel += 1
-                continue
-            tr.times.append(m.timestamp)
-            tr.by_id.setdefault(m.arbitration_id, array("d")).append(m.timestamp)
-            s = self.by_id.get(m.arbitration_id)
-            if s is None or m.is_extended_id:
-                tr.untranslated += 1
-                continue
-            t = m.timestamp
-            data = bytes(m.data)
-            s.times.append(t)
-            try:
-                vals = s.msg.decode(data, decode_choices=False, allow_truncated=False)
-            except Exception as exc:  # noqa: BLE001 - a damaged foreign frame
-                s.rejected.append((t, f"cannot decode: {str(exc).splitlines()[0][:60]}", data.hex()))
-                continue
-            if s.checksum is not None:
-                want = CHECKSUMS[s.checksum["kind"]](m.arbitration_id, data)
-                if int(vals[s.checksum["signal"]]) != want:
-                    s.rejected.append((t, f"checksum {s.checksum['kind']}: {int(vals[s.checksum['signal']])} instead of {want}", data.hex()))
-                    continue
+            s, vals, merged = got
             if s.counter is not None:
                 s.ok_c.append(int(vals[s.counter["signal"]]))
-                s.ok_d.append(data.hex())
-            merged = cache[s.name]
-            merged.update(vals)
-            s.ok_t.append(t)
+                s.ok_d.append(bytes(m.data).hex())
+            s.ok_t.append(m.timestamp)
             s.ok_v.append(dict(merged))
         return tr
 
-    def plan(self, tr: "Trace") -> None:
+    @staticmethod
+    def _timing(s: SourceMsg, measured_s: float | None) -> None:
+        """A source's cycle (the map's, the DBC's, else ``measured_s``) and its timeout (the
+        map's, else 5 cycles, at least cycle + 20 ms)."""
+        if s.cycle_ms is None and measured_s:
+            s.cycle_ms, s.cycle_from = round(measured_s * 1e3, 1), "measured"
+        if s.timeout_ms is None and s.cycle_ms is not None:
+            s.timeout_ms = max(5.0 * s.cycle_ms, s.cycle_ms + 20.0)
+
+    def plan(self, tr: Trace) -> None:
         """Cycles (measured where neither map nor DBC says), timeouts, gaps."""
+        import numpy as np
+
+        for s in self.sources.values():
+            self._timing(s, _cycle_s(np.frombuffer(s.times, dtype=float) if len(s.times) else np.zeros(0)))
+            if s.counter is not None and s.ok_t:
+                self._check_counter(s)
+        self.find_gaps(tr)
+
+    def find_gaps(self, tr: Trace) -> None:
+        """The log's and the bus's usual frame rates, every source's intervals longer than
+        its timeout (capture or silent gaps), the capture gaps of the node's sources."""
         import numpy as np
 
         times = np.frombuffer(tr.times, dtype=float) if len(tr.times) else np.zeros(0)
@@ -454,18 +484,11 @@ class ForeignMap:
         tr.log_rate = len(times) / dur if dur > 0 else 0.0
         # the bus's usual frame rate: every ID at its own cycle (what a lossless capture holds)
         tr.usual_rate = sum(1.0 / c for c in (_cycle_s(np.frombuffer(v, dtype=float)) for v in tr.by_id.values()) if c)
+        tr.gaps = []
         for s in self.sources.values():
-            t = np.frombuffer(s.times, dtype=float) if len(s.times) else np.zeros(0)
-            d = np.diff(t)
-            d = d[d > 0]
-            if s.cycle_ms is None and _cycle_s(t):
-                s.cycle_ms, s.cycle_from = round(_cycle_s(t) * 1e3, 1), "measured"
-            if s.timeout_ms is None and s.cycle_ms is not None:
-                s.timeout_ms = max(5.0 * s.cycle_ms, s.cycle_ms + 20.0)
-            if s.counter is not None and s.ok_t:
-                self._check_counter(s)
             if s.timeout_ms is None:
                 continue
+            t = np.frombuffer(s.times, dtype=float) if len(s.times) else np.zeros(0)
             lim = s.timeout_ms / 1e3
             td = np.diff(t)
             for i in np.nonzero(td > lim)[0]:
@@ -487,25 +510,39 @@ class ForeignMap:
                 iv.append([g.a, g.b])
         tr.capture = [(a, b) for a, b in iv]
 
-    def _check_counter(self, s: SourceMsg) -> None:
+    @staticmethod
+    def _counter_bad(s: SourceMsg, t0: float, c0: int, t: float, c: int) -> str | None:
         """The alive counter must step by 1..max_step from frame to frame; after an interval of
         more than 1.5 cycles frames were lost (on the bus or in the capture) and the counter
-        may step by any amount: it resynchronises."""
-        mod, mx = s.counter["modulo"], s.counter["max_step"]
+        may step by any amount: it resynchronises. Why the frame fails, else None."""
+        step = (c - c0) % s.counter["modulo"]
         cyc = (s.cycle_ms or 0.0) / 1e3
+        lost = cyc > 0 and t - t0 > 1.5 * cyc
+        if not lost and (step == 0 or step > s.counter["max_step"]):
+            return f"counter {c0} -> {c}"
+        return None
+
+    def _check_counter(self, s: SourceMsg) -> None:
+        """Every checksum-passing frame's alive counter against the one before it (_counter_bad)."""
         keep_t, keep_v = [s.ok_t[0]], [s.ok_v[0]]
         for k in range(1, len(s.ok_t)):
-            step = (s.ok_c[k] - s.ok_c[k - 1]) % mod
-            lost = cyc > 0 and s.ok_t[k] - s.ok_t[k - 1] > 1.5 * cyc
-            if not lost and (step == 0 or step > mx):
-                s.rejected.append((s.ok_t[k], f"counter {s.ok_c[k - 1]} -> {s.ok_c[k]}", s.ok_d[k]))
+            why = self._counter_bad(s, s.ok_t[k - 1], s.ok_c[k - 1], s.ok_t[k], s.ok_c[k])
+            if why is not None:
+                s.rejected.append((s.ok_t[k], why, s.ok_d[k]))
                 continue
             keep_t.append(s.ok_t[k])
             keep_v.append(s.ok_v[k])
         s.rejected.sort(key=lambda x: x[0])
         s.ok_t, s.ok_v = keep_t, keep_v
 
-    def frames(self, tr: "Trace", bridge: bool) -> list[can.Message]:
+    @staticmethod
+    def _values_at(s: SourceMsg, i: int, t: float) -> dict | None:
+        """The values of ``s``'s good frame ``i`` at time ``t``: None once older than its timeout."""
+        if i < 0 or t - s.ok_t[i] > (s.timeout_ms or 1e9) / 1e3 + 1e-9:
+            return None
+        return s.ok_v[i]
+
+    def frames(self, tr: Trace, bridge: bool) -> list[can.Message]:
         """This project's sensor frames, one set per trigger (and, bridged, per cycle of a
         trigger's capture gap), each message only while its foreign sources are fresh."""
         trig = self.sources[self.trigger]
@@ -521,8 +558,6 @@ class ForeignMap:
                 extra.extend(a + k * (b - a) / n for k in range(1, n)) if n > 1 else None
             ts = sorted(ts + extra)
             tr.bridged_cycles = len(extra)
-        order = [n for n in self.exprs if n != "WHEEL_SPEEDS"] + ["WHEEL_SPEEDS"]
-        need = {ours: {m for e in ex.values() for m, _ in e.refs} for ours, ex in self.exprs.items()}
         # per source: the indices i of its good frames a capture gap follows (bridged to i + 1)
         gap_after: dict[str, set[int]] = {}
         for name, s in self.sources.items():
@@ -533,20 +568,14 @@ class ForeignMap:
                     if 0 <= i < len(s.ok_t) - 1 and s.ok_t[i + 1] <= b + 1e-9:
                         idx.add(i)
             gap_after[name] = idx
-        out: list[can.Message] = []
-        ref_t, ref_v = [], []
-        last_id: dict[str, tuple] = {}
-        started = False
+        emit = _Emitter(self, tr)
         for t in ts:
             vals: dict[str, dict | None] = {}
             ident: dict[str, tuple] = {}  # which frame (or bridged frame) each source's values are
             bridged = set()
             for name, s in self.sources.items():
                 i = bisect.bisect_right(s.ok_t, t) - 1
-                if i < 0:
-                    vals[name] = None
-                    continue
-                if i in gap_after[name] and t > s.ok_t[i]:  # inside a capture gap: its straight line,
+                if i >= 0 and i in gap_after[name] and t > s.ok_t[i]:  # inside a capture gap: its straight line,
                     # as frames at the source's own cycle
                     t1, v0, v1 = s.ok_t[i + 1], s.ok_v[i], s.ok_v[i + 1]
                     c = (s.cycle_ms or 10.0) / 1e3
@@ -555,46 +584,34 @@ class ForeignMap:
                     f = min(1.0, k * c / (t1 - s.ok_t[i])) if (s.bridge or ("line" if name == self.trigger else "hold")) == "line" else 0.0
                     vals[name] = {k: (v + f * (v1.get(k, v) - v)) if isinstance(v, (int, float)) else v for k, v in v0.items()}
                     bridged.add(name)
-                elif t - s.ok_t[i] <= (s.timeout_ms or 1e9) / 1e3 + 1e-9:
-                    vals[name] = s.ok_v[i]
-                    ident[name] = (i, 0)
                 else:
-                    vals[name] = None
-            if self.reference is not None and all(vals.get(m) is not None and m not in bridged for m, _ in self.reference.refs):
-                r = self.reference(vals)  # type: ignore[arg-type]
-                if r is not None:
-                    ref_t.append(t)
-                    ref_v.append(r)
-            made: dict[str, dict | None] = {}
-            for ours in order:
-                if any(vals.get(m) is None for m in need[ours]):
-                    made[ours] = None
-                    continue
-                sig: dict | None = {}
-                for k, e in self.exprs[ours].items():
-                    v = e(vals)  # type: ignore[arg-type]
-                    if v is None:  # a signal not seen yet (a multiplexed page)
-                        sig = None
-                        break
-                    sig[k] = v
-                made[ours] = sig
-            if not started:  # the node's first frames: all of its messages at once (a four-channel
-                # node stepping before its first BRAKE_STATUS fails: abs_node.inputs)
-                if any(x is None for x in made.values()):
-                    continue
-                started = True
-            for ours in order:
-                sig = made[ours]
-                if sig is None:
-                    tr.stale[ours] = tr.stale.get(ours, 0) + 1
-                    continue
-                if ours != "WHEEL_SPEEDS" and need[ours]:  # a message with sources: once per new source frame
-                    key = tuple(ident[m] for m in sorted(need[ours]))
-                    if last_id.get(ours) == key:
-                        continue
-                    last_id[ours] = key
-                out.append(self.encoder.encode(ours, sig, timestamp=t))
-        tr.ref_t, tr.ref_v = ref_t, ref_v
+                    vals[name] = self._values_at(s, i, t)
+                    if vals[name] is not None:
+                        ident[name] = (i, 0)
+            emit(t, vals, ident, bridged)
+        return emit.out
+
+    def live(self, cycles: dict[str, float | None] | None = None, channel: str | None = None) -> LiveMap:
+        """The streaming translator of a live bus (shadow mode): ``feed(msg)`` applies the
+        rules of ``read``/``plan``/``frames(bridge=False)`` frame by frame. ``cycles``: the
+        cycles (s) measured where neither the map nor the DBC gives one; ``channel``: only
+        frames of this channel (None: every frame of the bus listened to)."""
+        return LiveMap(self, cycles or {}, channel)
+
+    def reset(self) -> None:
+        """Forget every frame read (the map's settings stay)."""
+        for s in self.sources.values():
+            s.times, s.ok_t, s.ok_v, s.rejected, s.ok_c, s.ok_d = array("d"), [], [], [], [], []
+
+    def measured_cycles(self, messages: Iterable[can.Message]) -> dict[str, float | None]:
+        """Each source's cycle (s) measured from ``messages`` by the rule of ``plan`` (None
+        where it cannot be: fewer than ten intervals); the frames are forgotten after."""
+        import numpy as np
+
+        self.reset()
+        self.read(messages)
+        out = {n: _cycle_s(np.frombuffer(s.times, dtype=float) if len(s.times) else np.zeros(0)) for n, s in self.sources.items()}
+        self.reset()
         return out
 
     def summary(self) -> dict[str, Any]:
@@ -610,6 +627,115 @@ class ForeignMap:
             }
             for n, s in self.sources.items()
         }
+
+
+class _Emitter:
+    """The rule that makes this project's frames at one trigger time, offline (``frames``) and
+    live (``LiveMap``): every message whose foreign sources are fresh; nothing before the
+    node's first frames can all be made at once ("started"); a message with sources only
+    once per new source frame; every frame stamped with the trigger's time."""
+
+    def __init__(self, fm: ForeignMap, tr: Trace) -> None:
+        self.fm, self.tr = fm, tr
+        self.order = [n for n in fm.exprs if n != "WHEEL_SPEEDS"] + ["WHEEL_SPEEDS"]
+        self.need = {ours: {m for e in ex.values() for m, _ in e.refs} for ours, ex in fm.exprs.items()}
+        self.last_id: dict[str, tuple] = {}
+        self.started = False
+        self.out: list[can.Message] = []
+        tr.ref_t, tr.ref_v = [], []
+
+    def __call__(self, t: float, vals: dict[str, dict | None], ident: dict[str, tuple], bridged: set[str]) -> list[can.Message]:
+        fm, tr, need = self.fm, self.tr, self.need
+        if fm.reference is not None and all(vals.get(m) is not None and m not in bridged for m, _ in fm.reference.refs):
+            r = fm.reference(vals)  # type: ignore[arg-type]
+            if r is not None:
+                tr.ref_t.append(t)
+                tr.ref_v.append(r)
+        made: dict[str, dict | None] = {}
+        for ours in self.order:
+            if any(vals.get(m) is None for m in need[ours]):
+                made[ours] = None
+                continue
+            sig: dict | None = {}
+            for k, e in fm.exprs[ours].items():
+                v = e(vals)  # type: ignore[arg-type]
+                if v is None:  # a signal not seen yet (a multiplexed page)
+                    sig = None
+                    break
+                sig[k] = v
+            made[ours] = sig
+        if not self.started:  # the node's first frames: all of its messages at once (a four-channel
+            # node stepping before its first BRAKE_STATUS fails: abs_node.inputs)
+            if any(x is None for x in made.values()):
+                return []
+            self.started = True
+        new: list[can.Message] = []
+        for ours in self.order:
+            sig = made[ours]
+            if sig is None:
+                tr.stale[ours] = tr.stale.get(ours, 0) + 1
+                continue
+            if ours != "WHEEL_SPEEDS" and need[ours]:  # a message with sources: once per new source frame
+                key = tuple(ident[m] for m in sorted(need[ours]))
+                if self.last_id.get(ours) == key:
+                    continue
+                self.last_id[ours] = key
+            new.append(fm.encoder.encode(ours, sig, timestamp=t))
+        self.out.extend(new)
+        return new
+
+
+class LiveMap:
+    """A map on a live bus (shadow mode): ``feed(msg)`` takes one received frame and returns
+    this project's frames it makes (at a trigger frame, stamped with its time), by the rules of
+    the offline translation (``ForeignMap.read``, ``plan``, ``frames(bridge=False)``): the
+    channel filter, decoding, checksum, alive counter (it resynchronises after 1.5 cycles
+    without a frame), freshness by each source's timeout. No capture gaps are bridged: the
+    node reacts as live. The frames are received in time order (each timestamp later than the
+    one before: the shadow makes them so), as the offline reading assumes of a log."""
+
+    def __init__(self, fm: ForeignMap, cycles: dict[str, float | None], channel: str | None) -> None:
+        self.fm, self.channel = fm, channel
+        fm.reset()
+        for s in fm.sources.values():
+            fm._timing(s, cycles.get(s.name))
+        self.trace = Trace()
+        self.cache: dict[str, dict] = {n: {} for n in fm.sources}
+        self.last_c: dict[str, tuple[float, int]] = {}  # per source: (time, counter) of its last checksum-passing frame
+        self.emit = _Emitter(fm, self.trace)
+
+    @property
+    def frames(self) -> list[can.Message]:
+        """Every frame made so far (the node's input)."""
+        return self.emit.out
+
+    def feed(self, m: can.Message) -> list[can.Message]:
+        fm = self.fm
+        got = fm._take(self.trace, self.cache, m, self.channel)
+        if got is None:
+            return []
+        s, vals, merged = got
+        t = m.timestamp
+        if s.counter is not None:
+            c = int(vals[s.counter["signal"]])
+            prev = self.last_c.get(s.name)
+            self.last_c[s.name] = (t, c)
+            why = None if prev is None else fm._counter_bad(s, prev[0], prev[1], t, c)
+            if why is not None:
+                s.rejected.append((t, why, bytes(m.data).hex()))
+                return []
+        s.ok_t.append(t)
+        s.ok_v.append(dict(merged))
+        if s.name != fm.trigger:
+            return []
+        vals_at: dict[str, dict | None] = {}
+        ident: dict[str, tuple] = {}
+        for name, src in fm.sources.items():
+            i = len(src.ok_t) - 1
+            vals_at[name] = fm._values_at(src, i, t)
+            if vals_at[name] is not None:
+                ident[name] = (i, 0)
+        return self.emit(t, vals_at, ident, set())
 
 
 def _cycle_s(t: Any) -> float | None:
