@@ -49,24 +49,24 @@ def subcommand(sub: argparse._SubParsersAction, name: str, **kw: Any) -> argpars
     return p
 
 
-def parse_sched_fifo(text: str) -> int:
+def _int_in(text: str, what: str, lo: int, hi: int | None = None) -> int:
+    """An option's whole number within [lo, hi]; ``argparse``'s one-line error otherwise."""
+    span = f"{lo}..{hi}" if hi is not None else f">= {lo}"
     try:
-        prio = int(text)
+        v = int(text)
     except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a priority 1..99, got {text!r}") from None
-    if not 1 <= prio <= 99:
-        raise argparse.ArgumentTypeError(f"expected a priority 1..99, got {prio}")
-    return prio
+        raise argparse.ArgumentTypeError(f"expected {what} {span}, got {text!r}") from None
+    if v < lo or (hi is not None and v > hi):
+        raise argparse.ArgumentTypeError(f"expected {what} {span}, got {v}")
+    return v
+
+
+def parse_sched_fifo(text: str) -> int:
+    return _int_in(text, "a priority", 1, 99)
 
 
 def parse_cpu(text: str) -> int:
-    try:
-        cpu = int(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a CPU number, got {text!r}") from None
-    if cpu < 0:
-        raise argparse.ArgumentTypeError(f"expected a CPU number >= 0, got {cpu}")
-    return cpu
+    return _int_in(text, "a CPU number", 0)
 
 
 def add_realtime_arguments(
@@ -100,6 +100,20 @@ def realtime_overrides(args: argparse.Namespace) -> dict[str, Any]:
 
 def realtime_flags_given(args: argparse.Namespace) -> list[str]:
     return [f for f, v in (("--sched-fifo", args.sched_fifo), ("--cpu", args.cpu), ("--lock-memory", args.lock_memory or None)) if v is not None]
+
+
+def listing_subcommand(sub: argparse._SubParsersAction, name: str, help: str, folder: Any, cls: Any, width: int) -> None:
+    """A subcommand that lists the YAML files of ``folder()`` (presets, scenarios): each
+    file's name and the ``description`` of the config ``cls`` it loads as."""
+
+    def _do(args: argparse.Namespace) -> int:
+        from . import config as cfgmod
+
+        for path in sorted(folder().glob("*.yaml")):
+            print(f"{path.stem:<{width}} {cfgmod.load(cls, path).description}")
+        return 0
+
+    subcommand(sub, name, help=help).set_defaults(func=_do)
 
 
 def stop_on_signals() -> threading.Event:

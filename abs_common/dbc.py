@@ -13,6 +13,7 @@ from dataclasses import dataclass, field
 from functools import lru_cache
 from importlib import resources
 from pathlib import Path
+from typing import Iterable
 
 import cantools
 import cantools.database
@@ -219,20 +220,19 @@ class Contract:
         the payload signals it writes; the value-table entries it writes. One line
         (``UserError``, exit 2) names the first thing missing."""
         where = str(self.path)
+        def present(name: str, sigs: Iterable[str], verb: str) -> MessageSpec:
+            spec = self.messages.get(name)
+            if spec is None:
+                raise UserError(f"{where}: no message {name}, which {who} {verb}", 2)
+            for sig in sigs:
+                if sig not in spec.signals:
+                    raise UserError(f"{where}: message {name} has no signal {sig}, which {who} {verb}", 2)
+            return spec
+
         for name, sigs in (reads or {}).items():
-            spec = self.messages.get(name)
-            if spec is None:
-                raise UserError(f"{where}: no message {name}, which {who} reads", 2)
-            for sig in sigs:
-                if sig not in spec.signals:
-                    raise UserError(f"{where}: message {name} has no signal {sig}, which {who} reads", 2)
+            present(name, sigs, "reads")
         for name, sigs in (writes or {}).items():
-            spec = self.messages.get(name)
-            if spec is None:
-                raise UserError(f"{where}: no message {name}, which {who} sends", 2)
-            for sig in sigs:
-                if sig not in spec.signals:
-                    raise UserError(f"{where}: message {name} has no signal {sig}, which {who} sends", 2)
+            spec = present(name, sigs, "sends")
             extra = [x for x in spec.payload_signals if x not in sigs]
             if extra:
                 raise UserError(f"{where}: message {name} has signal {extra[0]}, which {who} does not know how to fill", 2)

@@ -10,8 +10,8 @@ The runs are tasks of a Dask cluster (``dask.distributed``): a local cluster of 
 processes by default, or an existing one (``scheduler="tcp://host:port"``). Results go to
 ``results.jsonl`` as each run finishes, so a campaign that stops is resumed by running it
 again (finished cells are not rerun); ``results.csv`` holds one row per run with every
-metric, ``summary.md`` the tables, ``heatmap_<law>.png`` the efficiency by actuator rate
-and surface.
+metric, ``summary.md`` the tables, ``heatmap.png`` the efficiency by member and scenario,
+one panel per law.
 """
 
 from __future__ import annotations
@@ -96,6 +96,11 @@ class Cell:
     @property
     def key(self) -> str:
         return f"{self.member}/{self.scenario}/{self.law}/{self.seed}"
+
+
+def _nan_if_none(v: float | None) -> float:
+    """A cell without runs is blank in a heatmap; a mean of 0.0 (no run stopped) is not."""
+    return float("nan") if v is None else v
 
 
 def cells(spec: CampaignSpec) -> list[Cell]:
@@ -404,7 +409,7 @@ def heatmaps(spec: CampaignSpec, rows: list[dict[str, Any]], out: Path) -> None:
         return
     fig, axes = plt.subplots(1, len(laws), figsize=(3.2 * len(laws) + 1.5, 0.45 * len(axis) + 2.2), squeeze=False)
     for ax, law in zip(axes[0], laws):
-        grid = np.array([[(_cell_mean(rows, law, m, s) or np.nan) for s in scen] for m in axis])
+        grid = np.array([[_nan_if_none(_cell_mean(rows, law, m, s)) for s in scen] for m in axis])
         im = ax.imshow(grid, vmin=0.5, vmax=1.0, cmap="RdYlGn", aspect="auto")
         ax.set_title(law, fontsize=10)
         ax.set_xticks(range(len(scen)), scen, rotation=60, ha="right", fontsize=7)

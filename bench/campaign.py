@@ -29,7 +29,11 @@ def main() -> None:
         spec = CampaignSpec(description="bench", members=("drum",), scenarios={"stop": STOP}, laws=("robust",),
                             seeds=tuple(range(1, a.runs + 1)), constants="shipped")
         with tempfile.TemporaryDirectory() as tmp:
-            # a warm-up run starts the cluster's processes (and their numba cache) before the clock
+            # a warm-up campaign of one run per worker first (the JIT caches, the imports), then
+            # the timed one; each starts its own local cluster, whose start-up is in the timing
+            warm = CampaignSpec(description="warm-up", members=("drum",), scenarios={"stop": STOP}, laws=("robust",),
+                                seeds=tuple(range(1000, 1000 + n)), constants="shipped")
+            run_campaign(warm, Path(tmp) / "w", workers=n, plots=False)
             t0 = time.perf_counter()
             res = run_campaign(spec, Path(tmp) / "c", workers=n, plots=False)
             wall = time.perf_counter() - t0

@@ -12,7 +12,8 @@ constants: identified
 controller: {controller: {peak_seeking: {enabled: true}}}
 scenarios:
   # straight stops from 40 mph on tyres whose peaks span slip 0.05-0.25 and mu 0.1-1.2
-  peak005_mu12: {initial_speed_mps: 17.88, duration_s: 40.0, pedal: {apply_at_s: 1.0}, surfaces: {front: {model: peak, params: [0.05, 1.2]}, rear: {model: peak, params: [0.05, 1.2]}}}
+  # mu 1.2 takes more than a 120 bar master cylinder gives: a pedal of 200 bar, so the wheels reach the peak
+  peak005_mu12: {initial_speed_mps: 17.88, duration_s: 40.0, pedal: {apply_at_s: 1.0, pressure_bar: 200.0}, surfaces: {front: {model: peak, params: [0.05, 1.2]}, rear: {model: peak, params: [0.05, 1.2]}}}
   peak010_mu06: {initial_speed_mps: 17.88, duration_s: 40.0, pedal: {apply_at_s: 1.0}, surfaces: {front: dry_drum, rear: dry_drum}}
   peak020_mu08: {initial_speed_mps: 17.88, duration_s: 40.0, pedal: {apply_at_s: 1.0}, surfaces: {front: {model: peak, params: [0.2, 0.8]}, rear: {model: peak, params: [0.2, 0.8]}}}
   peak025_mu03: {initial_speed_mps: 17.88, duration_s: 40.0, pedal: {apply_at_s: 1.0}, surfaces: {front: {model: peak, params: [0.25, 0.3]}, rear: {model: peak, params: [0.25, 0.3]}}}

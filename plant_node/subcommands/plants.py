@@ -5,19 +5,10 @@ from __future__ import annotations
 
 import argparse
 
-from abs_common import config as cfgmod
-from abs_common.cli import subcommand
+from abs_common.cli import listing_subcommand
 
 from ..config import PlantConfig, plants_dir
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
-    p = subcommand(sub, "plants", help="list the plant family (presets for plant_preset:)")
-    p.set_defaults(func=_do)
-
-
-def _do(args: argparse.Namespace) -> int:
-    for path in sorted(plants_dir().glob("*.yaml")):
-        cfg = cfgmod.load(PlantConfig, path)
-        print(f"{path.stem:<16} {cfg.description}")
-    return 0
+    listing_subcommand(sub, "plants", "list the plant family (presets for plant_preset:)", plants_dir, PlantConfig, 16)

@@ -73,26 +73,24 @@ LONG = "{T}/long.yaml"  # a 30 s lock-step scenario (stop, then standing)
 ENDLESS = "{T}/endless.yaml"  # 600 s: a lock-step run that is certainly still going when it is interrupted
 
 
-def two_runs_into_one_out(env: Env) -> tuple[int, str]:
-    a = _popen("abs-testcell", ["run", LONG, "--out", "{T}/shared", "--no-plot"], env)
+def _second_run_beside_a_first(env: Env, first_out: str, second_out: str, bus: list[str]) -> tuple[int, str]:
+    """A second ``abs-testcell run`` started while a first one is recording: the second's result."""
+    a = _popen("abs-testcell", ["run", LONG, "--out", "{T}/" + first_out, "--no-plot", *bus], env)
     try:
-        _wait_for(lambda: _log_lines(env.tmp / "shared" / "run.log") > 100, 60, "the first run's log")
-        rc, err = cli("abs-testcell", "run", "fig5_dry_slip010", "--out", "{T}/shared", "--no-plot")(env)
+        _wait_for(lambda: _log_lines(env.tmp / first_out / "run.log") > 100, 60, "the first run's log")
+        rc, err = cli("abs-testcell", "run", "fig5_dry_slip010", "--out", "{T}/" + second_out, "--no-plot", *bus)(env)
     finally:
         a.send_signal(signal.SIGINT)
         a.communicate(timeout=60)
     return rc, err
+
+
+def two_runs_into_one_out(env: Env) -> tuple[int, str]:
+    return _second_run_beside_a_first(env, "shared", "shared", [])
 
 
 def two_cells_on_one_port(env: Env) -> tuple[int, str]:
-    a = _popen("abs-testcell", ["run", LONG, "--out", "{T}/cell_a", "--no-plot", *UDP], env)
-    try:
-        _wait_for(lambda: _log_lines(env.tmp / "cell_a" / "run.log") > 100, 60, "the first cell's log")
-        rc, err = cli("abs-testcell", "run", "fig5_dry_slip010", "--out", "{T}/cell_b", "--no-plot", *UDP)(env)
-    finally:
-        a.send_signal(signal.SIGINT)
-        a.communicate(timeout=60)
-    return rc, err
+    return _second_run_beside_a_first(env, "cell_a", "cell_b", UDP)
 
 
 def second_plant_joins_a_run(env: Env) -> tuple[int, str]:

@@ -132,6 +132,7 @@ class FullQueueBus(can.BusABC):
     vcan with a throttled qdisc, is in test_enobufs_on_vcan)."""
 
     def __init__(self, channel: str) -> None:
+        self.ch = channel
         self.inner = can.Bus(interface="virtual", channel=channel)
         self.full = threading.Event()
         super().__init__(channel=channel)
@@ -163,16 +164,32 @@ def _sensor_feeder(contract, channel, stop, period=PERIOD):
     bus.shutdown()
 
 
-def test_a_full_transmit_queue_is_counted_and_faults_without_blocking(contract):
-    ch = f"enobufs-{time.monotonic_ns()}"
-    bus = FullQueueBus(ch)
-    node = AbsNode(load_abs(None, {"supervisor": {"recovery": "auto", "recovery_s": 0.2}}), contract)
+def closed_loop(bus, contract, cfg=None):
+    """The node's loop on ``bus`` in a thread, standstill sensor frames fed beside it;
+    ``finish()`` stops both and returns the loop's stats."""
+    node = AbsNode(load_abs(None, cfg or {}), contract)
     stop, feed_stop = threading.Event(), threading.Event()
-    feeder = threading.Thread(target=_sensor_feeder, args=(contract, ch, feed_stop), daemon=True)
+    feeder = threading.Thread(target=_sensor_feeder, args=(contract, bus.ch, feed_stop), daemon=True)
+    box = {}
+    runner = threading.Thread(target=lambda: box.setdefault("s", loop.run(bus, node, stop)), daemon=True)
+
+    def finish():
+        stop.set()
+        feed_stop.set()
+        runner.join(5)
+        feeder.join(5)
+        bus.shutdown()
+        assert not runner.is_alive()
+        return box["s"]
+
     feeder.start()
-    stats_box = {}
-    runner = threading.Thread(target=lambda: stats_box.setdefault("s", loop.run(bus, node, stop)), daemon=True)
     runner.start()
+    return node, finish
+
+
+def test_a_full_transmit_queue_is_counted_and_faults_without_blocking(contract):
+    bus = FullQueueBus(f"enobufs-{time.monotonic_ns()}")
+    node, finish = closed_loop(bus, contract, {"supervisor": {"recovery": "auto", "recovery_s": 0.2}})
     try:
         time.sleep(0.5)
         assert node.sup.state == "READY"
@@ -185,13 +202,8 @@ def test_a_full_transmit_queue_is_counted_and_faults_without_blocking(contract):
         time.sleep(0.8)
         assert node.sup.state == "READY"  # recovery: auto, inputs good and sends going out again
     finally:
-        stop.set()
-        feed_stop.set()
-        runner.join(5)
-        feeder.join(5)
-        bus.shutdown()
-    assert not runner.is_alive()
-    assert stats_box["s"].send_errors > 20
+        stats = finish()
+    assert stats.send_errors > 20
 
 
 # ---------------------------------------------------------------- real time, injected from outside

@@ -6,7 +6,6 @@ decoded in SocketCAN's layout). The real SocketCAN case runs in the systemd VM t
 
 from __future__ import annotations
 
-import threading
 import time
 
 import can
@@ -15,10 +14,8 @@ import pytest
 from abs_common import errframes
 from abs_common.bus import interface_of, reports_bus_state, rx_timestamps_from_kernel, socketcan_error_frames
 from abs_node import loop
-from abs_node.config import load_abs
-from abs_node.node import AbsNode
 
-from .test_bus_errors import _sensor_feeder
+from .test_bus_errors import closed_loop
 
 
 class AgedBus(can.BusABC):
@@ -64,25 +61,6 @@ class OtherLayoutBus(AgedBus):
 OtherLayoutBus.__module__ = "can.interfaces.pcan.pcan"
 
 
-def closed_loop(bus, contract, cfg=None):
-    node = AbsNode(load_abs(None, cfg or {}), contract)
-    stop, feed_stop = threading.Event(), threading.Event()
-    feeder = threading.Thread(target=_sensor_feeder, args=(contract, bus.ch, feed_stop), daemon=True)
-    box = {}
-    runner = threading.Thread(target=lambda: box.setdefault("s", loop.run(bus, node, stop)), daemon=True)
-
-    def finish():
-        stop.set()
-        feed_stop.set()
-        runner.join(5)
-        feeder.join(5)
-        bus.shutdown()
-        assert not runner.is_alive()
-        return box["s"]
-
-    feeder.start()
-    runner.start()
-    return node, finish
 
 
 def _channel() -> str:
