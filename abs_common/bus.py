@@ -288,8 +288,9 @@ def add_bus_arguments(parser: Any) -> None:
         "--rcvbuf",
         type=int,
         metavar="BYTES",
-        help="SocketCAN socket receive buffer (as candump -r): frames that arrive while the "
-        "process is not scheduled wait instead of being dropped",
+        help="socket receive buffer, SocketCAN and udp_multicast (as candump -r): frames that arrive while the "
+        "process is not scheduled wait instead of being dropped (abs-testcell run: every socket of the run, "
+        "the nodes' and the recorder's, whose default is 8 MiB)",
     )
 
 

@@ -19,7 +19,7 @@ import math
 import types
 import typing
 from pathlib import Path
-from typing import Any, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
+from typing import Any, Callable, Literal, TypeVar, Union, get_args, get_origin, get_type_hints
 
 import yaml
 
@@ -157,6 +157,16 @@ def _check_bounds(value: Any, meta: dict[str, Any], path: str, tp: Any) -> None:
         raise _Fail(path, f"expected a value {_bounds_text(meta)}, got {value!r}")
 
 
+# the scalar types of a config: what each accepts (a YAML bool is no number) and its name in an error
+_SCALARS: dict[Any, tuple[Callable[[Any], bool], str]] = {
+    type(None): (lambda v: v is None, "null"),
+    bool: (lambda v: isinstance(v, bool), "true or false"),
+    int: (lambda v: isinstance(v, int) and not isinstance(v, bool), "an integer"),
+    float: (lambda v: isinstance(v, (int, float)) and not isinstance(v, bool), "a number"),
+    str: (lambda v: isinstance(v, str), "a string"),
+}
+
+
 def _convert(tp: Any, value: Any, path: str) -> Any:
     origin = get_origin(tp)
     if tp is Any:
@@ -169,29 +179,15 @@ def _convert(tp: Any, value: Any, path: str) -> Any:
             except _Fail as exc:
                 errors.append(exc)
         raise _Fail(path, f"expected {_describe(tp)}, got {value!r}")
-    if tp is type(None):
-        if value is None:
-            return None
-        raise _Fail(path, f"expected null, got {value!r}")
-    if tp is bool:
-        if isinstance(value, bool):
-            return value
-        raise _Fail(path, f"expected true or false, got {value!r}")
-    if tp is int:
-        if isinstance(value, int) and not isinstance(value, bool):
-            return value
-        raise _Fail(path, f"expected an integer, got {value!r}")
-    if tp is float:
-        if isinstance(value, (int, float)) and not isinstance(value, bool):
-            f = float(value)
-            if not math.isfinite(f):
+    if tp in _SCALARS:
+        accepts, what = _SCALARS[tp]
+        if not accepts(value):
+            raise _Fail(path, f"expected {what}, got {value!r}")
+        if tp is float:
+            value = float(value)
+            if not math.isfinite(value):
                 raise _Fail(path, f"expected a finite number, got {value!r}")
-            return f
-        raise _Fail(path, f"expected a number, got {value!r}")
-    if tp is str:
-        if isinstance(value, str):
-            return value
-        raise _Fail(path, f"expected a string, got {value!r}")
+        return value
     if origin is Literal:
         if value in get_args(tp) and type(value) in {type(a) for a in get_args(tp)}:
             return value

@@ -41,7 +41,7 @@ from plant_node.plantcan import require_contract as plant_require
 
 from . import verdict
 from abs_common.logs import LogData, LogStats, iter_log, read_messages
-from .recorder import BusRecorder, Recorder
+from .recorder import RECORDER_RCVBUF, BusRecorder, Recorder
 
 log = logging.getLogger(__name__)
 
@@ -274,20 +274,24 @@ def run_scenario(
     scenario, spath, plant_raw, abs_raw = resolved_configs(scenario_name, plant_config, abs_config, law)
     plant_contract = load_contract(cfgmod.build(PlantConfig, plant_raw, "plant").dbc)
     check_fault_codes(expect_faults, plant_contract)
-    interface, channel, kwargs, why = bus_for_run(bus or BusSpec())
+    spec = bus or BusSpec()
+    interface, channel, kwargs, why = bus_for_run(spec)
     out = output_dir(out_dir)
     lock = OutputLock(out)
     try:
         clear_outputs(out)
         return _run(scenario, spath, plant_raw, abs_raw, out, realtime, (interface, channel, kwargs, why), log_name,
                     progress, startup_timeout, rt_args, plant_contract,
-                    verdict.Expectations.of(scenario, plant_contract, realtime, expect_faults, max_late))
+                    verdict.Expectations.of(scenario, plant_contract, realtime, expect_faults, max_late),
+                    rcvbuf=spec.receive_buffer)
     finally:
         lock.release()
 
 
 def _run(scenario, spath, plant_raw, abs_raw, out, realtime, resolved, log_name, progress, startup_timeout,  # noqa: ANN001, PLR0913
-         rt_args, contract, expect) -> RunResult:
+         rt_args, contract, expect, rcvbuf: int | None = None) -> RunResult:
+    """``rcvbuf``: the receive buffer (bytes) of every socket of the run, the two nodes' and
+    the recorder's (default: the system's for the nodes, RECORDER_RCVBUF for the recorder)."""
     interface, channel, kwargs, why = resolved
     lockstep = not realtime
     abs_raw["clock"] = "sim" if lockstep else "wall"
@@ -297,7 +301,7 @@ def _run(scenario, spath, plant_raw, abs_raw, out, realtime, resolved, log_name,
     scen_raw.pop("plant", None)
     scen_raw.pop("controller", None)
     (out / "scenario.yaml").write_text(yaml.safe_dump(scen_raw, sort_keys=False), encoding="utf-8")
-    busargs = _bus_args(interface, channel, kwargs)
+    busargs = _bus_args(interface, channel, kwargs) + (["--rcvbuf", str(rcvbuf)] if rcvbuf else [])
     log_path = out / log_name
     ready = out / ".abs_ready"
     summaries = {"ABS": out / "abs_node.summary.json", "PLANT": out / "plant_node.summary.json"}
@@ -323,7 +327,7 @@ def _run(scenario, spath, plant_raw, abs_raw, out, realtime, resolved, log_name,
     try:
         rec_bus, _ = open_bus(BusSpec(interface, channel, None, kwargs))
         _quiet_bus(rec_bus, QUIET_CHECK_S)
-        recorder = BusRecorder(rec_bus, interface, Recorder(log_path, contract, lockstep))
+        recorder = BusRecorder(rec_bus, interface, Recorder(log_path, contract, lockstep), rcvbuf or RECORDER_RCVBUF)
         abs_proc = subprocess.Popen(
             [sys.executable, "-m", "abs_node.cli", "run", "--config", str(out / "abs_node.yaml"), "--ready-file", str(ready),
              "--summary", str(summaries["ABS"])]

@@ -115,16 +115,23 @@ class DrumConfig:
 
 
 @dataclass(frozen=True)
-class WheelConfig:
-    normal_load_n: float = field(4400.0, gt=0, le=50000, doc="force pressing the wheel on the drum")
+class WheelBody:
+    """What a wheel of the test cell and of the car have alike: its size, inertia, losses and
+    brake; its surface checked by name."""
+
     radius_m: float = field(0.30, gt=0.05, le=1.0, doc="rolling radius Rw")
     inertia_kgm2: float = field(0.714, gt=0, le=20, doc="wheel inertia Jw (b3 = 1/Jw = 1.4 as the paper's b3_hat)")
     viscous_nms: float = field(0.05, ge=0, doc="viscous friction (bearings, pad drag), N m per rad/s")
     brake_gain_nm_per_bar: float = field(12.0, gt=0, le=200, doc="brake torque per caliper pressure")
-    surface: SurfaceRef = field("dry_drum", doc="preset name or {model, params}")
 
     def __post_init__(self) -> None:
-        check_surface(self.surface)
+        check_surface(getattr(self, "surface"))
+
+
+@dataclass(frozen=True)
+class WheelConfig(WheelBody):
+    normal_load_n: float = field(4400.0, gt=0, le=50000, doc="force pressing the wheel on the drum")
+    surface: SurfaceRef = field("dry_drum", doc="preset name or {model, params}")
 
 
 @dataclass(frozen=True)
@@ -203,18 +210,11 @@ WheelName = Literal["front", "rear", "front_left", "front_right", "rear_left", "
 
 
 @dataclass(frozen=True)
-class VehicleWheelConfig:
+class VehicleWheelConfig(WheelBody):
     """One of the car's wheels (its normal load comes from the body: static share and pitch)."""
 
-    radius_m: float = field(0.30, gt=0.05, le=1.0, doc="rolling radius Rw")
-    inertia_kgm2: float = field(0.714, gt=0, le=20, doc="wheel inertia Jw (with the half shaft and the disc)")
-    viscous_nms: float = field(0.05, ge=0, doc="viscous friction (bearings, pad drag), N m per rad/s")
-    brake_gain_nm_per_bar: float = field(12.0, gt=0, le=200, doc="brake torque per caliper pressure")
     cornering_stiffness_n_per_rad: float = field(60000.0, gt=0, le=1e6, doc="lateral force per slip angle of this tyre, free rolling")
     surface: SurfaceRef = field("wet_concrete", doc="preset name or {model, params}")
-
-    def __post_init__(self) -> None:
-        check_surface(self.surface)
 
 
 @dataclass(frozen=True)

@@ -104,13 +104,24 @@ def second_plant_joins_a_run(env: Env) -> tuple[int, str]:
     return a.returncode, e + o
 
 
-def interrupted_run_replays_agree(env: Env) -> tuple[int, str]:
-    a = _popen("abs-testcell", ["run", ENDLESS, "--out", "{T}/ctrlc", "--no-plot"], env)
-    _wait_for(lambda: _log_lines(env.tmp / "ctrlc" / "run.log") > 3000, 90, "the run's log")
-    a.send_signal(signal.SIGINT)
+def _interrupted_run(env: Env, out: str, sig: int, rc: int, line: str) -> None:
+    """An endless lock-step run stopped by ``sig``: exit ``rc`` and the one line ``line``, on a
+    line of its own (the progress line closed before it)."""
+    a = _popen("abs-testcell", ["run", ENDLESS, "--out", "{T}/" + out, "--no-plot"], env)
+    _wait_for(lambda: _log_lines(env.tmp / out / "run.log") > 3000, 90, "the run's log")
+    a.send_signal(sig)
     o, e = a.communicate(timeout=60)
-    assert a.returncode == 130 and e.rstrip().endswith("error: interrupted"), e[-500:]
+    assert a.returncode == rc and e.rstrip().endswith("\n" + line), e[-500:]
+
+
+def interrupted_run_replays_agree(env: Env) -> tuple[int, str]:
+    _interrupted_run(env, "ctrlc", signal.SIGINT, 130, "error: interrupted")
     return cli("abs-node", "replay", "{T}/ctrlc/run.log", "--config", "{T}/ctrlc/abs_node.yaml", "--bit-exact")(env)
+
+
+def terminated_run_replays_agree(env: Env) -> tuple[int, str]:
+    _interrupted_run(env, "sigterm", signal.SIGTERM, 143, "error: terminated (SIGTERM)")
+    return cli("abs-node", "replay", "{T}/sigterm/run.log", "--config", "{T}/sigterm/abs_node.yaml", "--bit-exact")(env)
 
 
 def no_plot_run_leaves_no_stale_plot(env: Env) -> tuple[int, str]:
@@ -178,6 +189,13 @@ CASES = [
          r"error: --sched-fifo: real-time options need --realtime"),
     Case("--cpu without --realtime (plant-node)", cli("plant-node", "run", "fig5_dry_slip010", "--cpu", "0"), 2,
          r"error: --cpu: real-time options need --realtime"),
+    Case("--cpu without --realtime", cli("abs-testcell", "run", "fig5_dry_slip010", "--out", "{T}/o14", "--cpu", "0"), 2,
+         r"error: --cpu: real-time options need --realtime"),
+    Case("--sched-fifo without --realtime (plant-node)", cli("plant-node", "run", "fig5_dry_slip010", "--sched-fifo", "20"), 2,
+         r"error: --sched-fifo: real-time options need --realtime"),
+    Case("--expect-fault: the fault the scenario does not declare, allowed",
+         cli("abs-testcell", "run", "{T}/undeclared_fault.yaml", "--out", "{T}/o15", "--no-plot", "--expect-fault", "WHEEL_SPEED_QUALITY"), 0,
+         r"fault\s+WHEEL_SPEED_QUALITY at 2\.\d+ s"),
     Case("--log-format xyz", cli("abs-testcell", "run", "fig5_dry_slip010", "--out", "{T}/o10", "--log-format", "xyz"), 2,
          r"error: --log-format 'xyz': expected one of log, asc, blf"),
     Case("pedal release before the apply", cli("abs-testcell", "run", "{T}/early_release.yaml", "--out", "{T}/o11"), 2,
@@ -194,9 +212,13 @@ CASES = [
     Case("run --out unwritable", cli("abs-testcell", "run", "fig5_dry_slip010", "--out", "/proc/abs-out"), 2, r"error: --out /proc/abs-out: cannot create"),
     Case("report --out is a file", cli("abs-testcell", "report", "{LOG}", "--out", "{T}/afile"), 2, r"error: --out .*afile: is a file"),
     Case("report --out unwritable", cli("abs-testcell", "report", "{LOG}", "--out", "/proc/abs-out"), 2, r"error: --out /proc/abs-out: cannot create"),
+    Case("report --out under a file", cli("abs-testcell", "report", "{LOG}", "--out", "{T}/afile/sub"), 2, r"error: --out .*afile is a file"),
     Case("compare --out under a file", cli("abs-testcell", "compare", "--out", "{T}/afile/sub", "--scenarios", "fig5_dry_slip010"), 2, r"error: --out .*afile is a file"),
+    Case("compare --out is a file", cli("abs-testcell", "compare", "--out", "{T}/afile", "--scenarios", "fig5_dry_slip010"), 2, r"error: --out .*afile: is a file"),
+    Case("compare --out unwritable", cli("abs-testcell", "compare", "--out", "/proc/abs-out", "--scenarios", "fig5_dry_slip010"), 2, r"error: --out /proc/abs-out: cannot create"),
     Case("replay --out is a file", cli("abs-node", "replay", "{LOG}", "--config", "{CFG}", "--out", "{T}/afile"), 2, r"error: --out .*afile: is a file"),
     Case("replay --out unwritable", cli("abs-node", "replay", "{LOG}", "--config", "{CFG}", "--out", "/proc/abs-out"), 2, r"error: --out /proc/abs-out: cannot create"),
+    Case("replay --out under a file", cli("abs-node", "replay", "{LOG}", "--config", "{CFG}", "--out", "{T}/afile/sub"), 2, r"error: --out .*afile is a file"),
     # ---- replays that compared (almost) nothing
     Case("replay --map on the test cell's own log", cli("abs-node", "replay", "{LOG}", "--config", "{CFG}", "--map", "{ROOT}/tests/data/sedan_map.yaml"), 1,
          r"error: .*the controller ran no control step on the log's \d+ frames"),
@@ -205,6 +227,7 @@ CASES = [
     Case("replay of a huge single-line log", cli("abs-node", "replay", "{T}/one_line.log", "--config", "{CFG}"), 1,
          r"error: .*(ran no control step|holds no frames)"),
     Case("replay of a run stopped with Ctrl-C", interrupted_run_replays_agree, 0, r"AGREE: \d+ commands, .*bit-exact yes"),
+    Case("replay of a run stopped with SIGTERM", terminated_run_replays_agree, 0, r"AGREE: \d+ commands, .*bit-exact yes"),
     Case("replay of two logs of one name into one --out", replay_two_logs_keeps_both, 0, r"replays: \['a-run', 'b-run'\]"),
     Case("replay honours the config's dbc: (missing file)", cli("abs-node", "replay", "{LOG}", "--config", "{T}/abs_missing_dbc.yaml"), 2,
          r"error: .*no_such\.dbc: DBC file not found"),

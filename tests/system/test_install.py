@@ -58,6 +58,19 @@ def test_shipped_data_from_the_installed_wheel(base_venv, tmp_path):
     assert "site-packages/abs_common/data/dbc/abs_testcell.dbc" in q.stdout, q.stdout + q.stderr
 
 
+def test_the_wheel_ships_every_tracked_dbc_and_config(wheel):
+    """Every file git tracks under dbc/ and configs/ is package data in the wheel (a folder
+    added later, such as configs/maps/, must not be forgotten in pyproject's package-data)."""
+    import zipfile
+
+    tracked = subprocess.run(["git", "ls-files", "dbc", "configs"], capture_output=True, text=True, cwd=ROOT, check=True).stdout.split()
+    if not tracked:
+        pytest.skip("not a git checkout")
+    names = set(zipfile.ZipFile(wheel).namelist())
+    missing = [f for f in tracked if f"abs_common/data/{f}" not in names]
+    assert not missing, f"not in the wheel: {missing}"
+
+
 def test_controller_commands_work_without_numba_and_matplotlib(base_venv, tmp_path, udp_port):
     from abs_testcell.inproc import run_inproc
 

@@ -16,7 +16,7 @@ from abs_common.logs import LOCKSTEP_EPOCH_S, iter_log
 
 from ..conftest import run_py
 
-FORMATS = ("log", "asc", "blf", "trc", "csv", "mf4", "log.gz")
+FORMATS = ("log", "asc", "blf", "trc", "csv", "mf4", "log.gz", "asc.gz", "trc.gz", "csv.gz")
 
 
 @pytest.fixture(scope="module")
@@ -46,6 +46,38 @@ def test_every_frame_in_the_log_with_a_cpu_hog(fmt, cpu_hog, tmp_path):
     assert sum(logged.values()) > 6000
     rep = json.loads((out / "report.json").read_text())
     assert rep["valid"] is True and 0.98 < rep["run"]["efficiency"] < 1.0
+
+
+def test_a_run_whose_recorder_falls_behind_fails_with_one_line(tmp_path):
+    """Real loss, no mock: the test cell's process (its recorder) is stopped for 2 s while the
+    lock-step nodes go on (thousands of frames a second); its socket buffer, 256 KiB here
+    (``--rcvbuf``; a few hundred frames), overflows, the kernel drops frames, and the run
+    must end with exit 1, the one ``incomplete log`` line and no figures."""
+    import os
+    import signal
+    import time
+
+    scen = tmp_path / "long.yaml"
+    scen.write_text("description: a dry stop, then standing\nduration_s: 60\nend: duration\npedal: {apply_at_s: 1.5, ramp_s: 0.05}\n")
+    out = tmp_path / "run"
+    p = subprocess.Popen([sys.executable, "-m", "abs_testcell.cli", "run", str(scen), "--out", str(out), "--no-plot",
+                          "--rcvbuf", "262144"], stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
+    try:
+        end = time.monotonic() + 120
+        while not (out / "run.log").exists() or (out / "run.log").stat().st_size < 20000:
+            assert p.poll() is None and time.monotonic() < end, "the run ended before its log grew"
+            time.sleep(0.02)
+        p.send_signal(signal.SIGSTOP)
+        time.sleep(2.0)
+    finally:
+        os.kill(p.pid, signal.SIGCONT)
+    o, e = p.communicate(timeout=300)
+    assert p.returncode == 1, e[-2000:]
+    errs = [ln for ln in e.splitlines() if ln.startswith("error:")]
+    assert len(errs) == 1 and "incomplete log: " in errs[0] and " frames missing (" in errs[0], e[-2000:]
+    assert "efficiency" not in o + e
+    rep = json.loads((out / "report.json").read_text())
+    assert rep["valid"] is False and "incomplete log" in rep["failure"]
 
 
 @pytest.fixture(scope="module")
