@@ -95,3 +95,17 @@ def test_campaign_bad_inputs(tmp_path):
     assert p.returncode == 2 and "no plant 'rate_1000' in the family" in p.stderr, p.stderr
     p = run_py(["-m", "abs_testcell.cli", "campaign", str(bad).replace("bad", "none"), "--out", str(tmp_path / "x"), "--workers", "0"])
     assert p.returncode == 2 and "--workers 0" in p.stderr
+
+
+def test_campaign_on_a_local_cluster_by_default(tmp_path):
+    """Without --scheduler: a local Dask cluster of worker processes (here one), started and
+    stopped by the command itself."""
+    spec = tmp_path / "one.yaml"
+    spec.write_text(SPEC.replace("members: [drum, rate_10]", "members: [drum]").replace("laws: [robust, bang_bang]", "laws: [robust]")
+                    .replace("constants: identified", "constants: shipped"))
+    out = tmp_path / "local"
+    p = run_py(["-m", "abs_testcell.cli", "campaign", str(spec), "--out", str(out), "--workers", "1", "--no-plot"], timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    (row,) = list(csv.DictReader(open(out / "results.csv")))
+    assert row["ok"] == "True" and float(row["efficiency"]) > 0.95, row
+    assert int(row["worker_pid"]) > 0 and "local" in p.stderr.lower(), p.stderr[-1000:]  # a worker process ran it

@@ -104,3 +104,20 @@ def test_the_resolved_gain_is_the_designs():
     lw, kv_dt = make_law(cfg)
     assert kv_dt == resolve_kv_dt(cfg) and lw.kv == pytest.approx(kv_dt / cfg.dt)
     assert 0.05 < kv_dt < 0.5  # 'optimal' for the modelled loop (0.128 with the shipped settings)
+
+
+def test_bang_bang_applies_holds_and_releases_around_its_deadband():
+    from abs_node.control import BangBang, WheelControlState
+
+    cfg = load_abs(None, {"controller": {"law": "bang_bang"}}, "test")
+    band = cfg.bang_bang.deadband
+    lw = BangBang(cfg)
+    st = WheelControlState()
+
+    def u(lam: float) -> float:
+        return lw.update(st, LawInput(lam=lam, target=-0.1, x1=V / 0.3, x2=V / 0.3 * (1 + lam), tb_max=1000.0,
+                                      radius_m=0.3, dt=0.005, new_edge=True))
+
+    assert u(-0.1 + 1.5 * band) == 1.0  # too little slip: apply
+    assert u(-0.1 + 0.5 * band) == 0.0 and u(-0.1 - 0.5 * band) == 0.0  # inside the band: hold
+    assert u(-0.1 - 1.5 * band) == -1.0 and st.u == -1.0  # too much slip: release
