@@ -247,6 +247,11 @@ class Contract:
         lock-step clock (SIM_TIME), in the DBC's order."""
         return tuple(m.name for m in self.received_by("ABS") if "PLANT" in m.senders and m.name != CLOCK_MESSAGE)
 
+    def by_name(self, per_id: dict[int, int]) -> dict[str, int]:
+        """Counts per frame ID (frames sent, say) as counts per message name, in ID order
+        (an ID the DBC does not name stays as hex)."""
+        return {(self.by_id[i].name if i in self.by_id else hex(i)): n for i, n in sorted(per_id.items())}
+
     def sent_by(self, node: str) -> list[MessageSpec]:
         return [m for m in self.messages.values() if node in m.senders]
 

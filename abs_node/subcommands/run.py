@@ -54,7 +54,6 @@ def _do(args: argparse.Namespace) -> int:
     finally:
         bus.shutdown()
     tm = node.timing
-    names = {m.frame_id: m.name for m in node.contract.messages.values()}
     write_summary(args.summary, {
         "node": "abs-node",
         "law": cfg.controller.law,
@@ -73,7 +72,7 @@ def _do(args: argparse.Namespace) -> int:
         "foreign_frames": node.foreign_frames,
         "send_errors": st.send_errors,
         "receive_errors": st.receive_errors,
-        "sent": {names.get(i, hex(i)): n for i, n in sorted(st.sent_by_id.items())},
+        "sent": node.contract.by_name(st.sent_by_id),
         "realtime": rt_report.line(),
     })
     if not args.quiet:

@@ -69,7 +69,6 @@ def _do(args: argparse.Namespace) -> int:
     finally:
         bus.shutdown()
     cell = node.cell
-    names = {m.frame_id: m.name for m in node.contract.messages.values()}
     write_summary(args.summary, {
         "node": "plant-node",
         "mode": "real time" if args.realtime else "lock-step",
@@ -85,7 +84,7 @@ def _do(args: argparse.Namespace) -> int:
         "send_errors": st.send_errors,
         "receive_errors": st.receive_errors,
         "extra": dict(st.extra),
-        "sent": {names.get(i, hex(i)): n for i, n in sorted(st.sent_by_id.items())},
+        "sent": node.contract.by_name(st.sent_by_id),
         "failure": failure or None,
     })
     if failure:
