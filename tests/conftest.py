@@ -37,6 +37,18 @@ def vcan() -> str:
     return "vcan0"
 
 
+def udp_args(port: int) -> list[str]:
+    """The bus options of a process on the test's own udp_multicast port."""
+    return ["-i", "udp_multicast", "--bus-kwargs", f"port={port}"]
+
+
+def scenario_file(path: Path, description: str, surface: str, duration_s: float, pedal: str, more: str = "") -> Path:
+    """A 40 mph drum stop scenario written to ``path`` (``pedal``: its YAML mapping)."""
+    path.write_text(f"description: {description}\nduration_s: {duration_s}\n{more}initial_speed_mps: 17.88\n"
+                    f"pedal: {pedal}\nsurfaces: {{front: {surface}, rear: {surface}}}\n")
+    return path
+
+
 def run_py(args: list[str], timeout: float = 120, env: dict | None = None, **kw) -> subprocess.CompletedProcess:
     e = dict(os.environ)
     e.update(env or {})

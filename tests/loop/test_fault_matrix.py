@@ -16,7 +16,7 @@ import pytest
 from abs_common.bus import BusSpec, open_bus
 from abs_testcell import faultmatrix as fm
 
-from ..conftest import ROOT
+from ..conftest import ROOT, scenario_file, udp_args
 
 PERIOD = 0.005
 
@@ -76,13 +76,9 @@ def _start(args: list[str]) -> subprocess.Popen:
 @pytest.fixture
 def rig(tmp_path, udp_port):
     """A plant (real time) and a controller, separate processes on a udp_multicast bus."""
-    bus = ["-i", "udp_multicast", "--bus-kwargs", f"port={udp_port}"]
-    scen = tmp_path / "long_stop.yaml"
-    scen.write_text(
-        "description: a slow wet stop, long enough to kill and restart a node in it\n"
-        "duration_s: 30\ninitial_speed_mps: 17.88\npedal: {apply_at_s: 1.5, ramp_s: 0.05}\n"
-        "surfaces: {front: wet_drum, rear: wet_drum}\n"
-    )
+    bus = udp_args(udp_port)
+    scen = scenario_file(tmp_path / "long_stop.yaml", "a slow wet stop, long enough to kill and restart a node in it",
+                         "wet_drum", 30, "{apply_at_s: 1.5, ramp_s: 0.05}")
     procs: dict[str, subprocess.Popen] = {}
 
     def plant() -> subprocess.Popen:

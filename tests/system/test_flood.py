@@ -13,18 +13,13 @@ import numpy as np
 from abs_common.bus import BusSpec, open_bus
 from abs_common.logs import read_log
 
-from ..conftest import ROOT
+from ..conftest import ROOT, scenario_file, udp_args
 
 
 def test_flood_on_udp_multicast_keeps_deadlines_or_fails_safe_and_recovers(tmp_path, udp_port, contract):
-    bus_args = ["-i", "udp_multicast", "--bus-kwargs", f"port={udp_port}"]
-    scen = tmp_path / "flood.yaml"
-    scen.write_text(
-        "description: dry stop with a flood mid-stop; pedal released at 7.5 s\n"
-        "duration_s: 12.0\nend: duration\ninitial_speed_mps: 17.88\n"
-        "pedal: {apply_at_s: 1.5, ramp_s: 0.05, release_at_s: 7.5}\n"
-        "surfaces: {front: dry_drum, rear: dry_drum}\n"
-    )
+    bus_args = udp_args(udp_port)
+    scen = scenario_file(tmp_path / "flood.yaml", "dry stop with a flood mid-stop; pedal released at 7.5 s", "dry_drum", 12.0,
+                         "{apply_at_s: 1.5, ramp_s: 0.05, release_at_s: 7.5}", more="end: duration\n")
     out = tmp_path / "run"
     run = subprocess.Popen([sys.executable, "-m", "abs_testcell.cli", "run", str(scen), "--realtime", "--out", str(out), "--no-plot", *bus_args],
                            cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
