@@ -28,6 +28,7 @@ SocketCAN: ``ip link set can0 type can bitrate 500000 listen-only on`` (link dow
 from __future__ import annotations
 
 import json
+import logging
 import threading
 import time
 from collections.abc import Iterator
@@ -56,6 +57,8 @@ from .foreign_report import (
 )
 from .replay import ReplayResult, merged_log, replay
 from .signalmap import ForeignMap, Trace
+
+log = logging.getLogger(__name__)
 
 RECV_S = 0.005  # the longest wait for a frame; the watchdog is looked at after each
 TICK_MARGIN_S = 0.002  # a tick stays this far behind the moment the bus was seen empty
@@ -190,6 +193,10 @@ def _warm_up(rx: _Receiver, fmap: ForeignMap, warmup_s: float, out: Path) -> dic
     if bad:
         raise UserError(f"shadow: no cycle measured for {', '.join(bad)} in {rx.stats.warmup_span_s:g} s of the bus's traffic "
                         f"({len(frames)} frames): give sources.{bad[0]}.cycle_ms in the map", 1)
+    for n in missing:
+        if cycles[n] is not None and cycles[n] < 1e-3:
+            log.warning("%s: a cycle of %.2f ms measured over the warm-up: the frames came in bursts; give sources.%s.cycle_ms in the map",
+                        n, cycles[n] * 1e3, n)
     return cycles
 
 

@@ -66,14 +66,14 @@ def _do(args: argparse.Namespace) -> int:
     finally:
         bus.shutdown()
     st, res = run.stats, run.res
+    trig = fmap.sources[fmap.trigger]
+    if not trig.ok_t:
+        raise UserError(f"shadow: no good {fmap.trigger} frame (id 0x{trig.msg.frame_id:X}, the map's trigger) among the "
+                        f"{st.fed} frames after the warm-up on {why}: nothing computed (DIR/input.log holds them)", 1)
     src = ", ".join(f"{n} {c['cycle_ms']:g} ms {c['cycle_from'].split(' (')[0]}" for n, c in run.cycles.items() if c["cycle_ms"] is not None)
     print(f"abs-node shadow on {why}: {st.received} frames received ({st.warmup_frames} in the warm-up), {res.steps} control steps "
           f"({res.watchdog_steps} watchdog), {res.recomputed_commands} commands computed, 0 frames sent "
           f"({run.refused} send attempts refused); cycles: {src}"
           + (f"; {summary_line(run.report)}" if run.report else ""),
           file=sys.stderr)
-    trig = fmap.sources[fmap.trigger]
-    if not trig.ok_t:
-        raise UserError(f"shadow: no good {fmap.trigger} frame (id 0x{trig.msg.frame_id:X}, the map's trigger) among the "
-                        f"{st.fed} frames after the warm-up on {why}: nothing computed", 1)
     return 0

@@ -83,12 +83,30 @@ def frames_of(path: Path) -> list[tuple[float, int, bytes]]:
     return [(m.timestamp, m.arbitration_id, bytes(m.data)) for m in can.LogReader(str(path))]
 
 
-def start_shadow(out: Path, busargs: list[str], extra: list[str] = ()) -> subprocess.Popen:
+def start_shadow(out: Path, busargs: list[str], extra: list[str] = (), map_path: Path = MAP) -> subprocess.Popen:
     ready = out.parent / f"{out.name}.ready"
-    p = subprocess.Popen([sys.executable, "-m", "abs_node.cli", "shadow", "--map", str(MAP), "--config", str(CFG), "--out", str(out),
+    p = subprocess.Popen([sys.executable, "-m", "abs_node.cli", "shadow", "--map", str(map_path), "--config", str(CFG), "--out", str(out),
                           *busargs, *extra, "--ready-file", str(ready)], cwd=ROOT, stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True)
     wait_ready(p, ready)
     return p
+
+
+def wait_idle(p: subprocess.Popen, timeout: float, busy: float = 0.5) -> float:
+    """Wait until process ``p`` uses less than ``busy`` of a CPU over 2 s (it has worked
+    through its receive queue); returns the seconds waited."""
+    tck = os.sysconf("SC_CLK_TCK")
+
+    def cpu() -> float:
+        f = Path(f"/proc/{p.pid}/stat").read_text().rsplit(")", 1)[1].split()
+        return (int(f[11]) + int(f[12])) / tck
+
+    t0 = time.monotonic()
+    while time.monotonic() - t0 < timeout and p.poll() is None:
+        a = cpu()
+        time.sleep(2.0)
+        if p.poll() is not None or cpu() - a < 2.0 * busy:
+            break
+    return time.monotonic() - t0
 
 
 def interrupt(p: subprocess.Popen, timeout: float) -> tuple[int, str]:
