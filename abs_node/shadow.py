@@ -186,7 +186,7 @@ def _warm_up(rx: _Receiver, fmap: ForeignMap, warmup_s: float, out: Path) -> dic
     cycles = fmap.measured_cycles(frames) if frames else {}
     trig = fmap.sources[fmap.trigger]
     if trig.cycle_ms is None and not cycles.get(fmap.trigger):
-        n = len(trig.times)
+        n = sum(1 for m in frames if m.arbitration_id == trig.msg.frame_id and not m.is_extended_id)
         raise UserError(f"shadow: no frame of the trigger {fmap.trigger} (id 0x{trig.msg.frame_id:X}) could be timed in the warm-up: "
                         f"{len(frames)} frames received in {rx.stats.warmup_span_s:g} s, {n} of the trigger", 1)
     bad = [n for n in missing if not cycles.get(n)]

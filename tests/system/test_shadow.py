@@ -137,7 +137,8 @@ def check_record(out: Path, err: str) -> dict:
     s = json.loads((out / "shadow.json").read_text())
     assert s["sent"] == 0 and s["send_attempts_refused"] == 0, s
     assert ", 0 frames sent (0 send attempts refused)" in err, err
-    assert err.strip().count("\n") == 0 and "Traceback" not in err, err
+    # one summary line (a fresh HOME may add matplotlib's font-cache warning before it)
+    assert "Traceback" not in err and err.strip().splitlines()[-1].startswith("abs-node shadow on "), err
     assert s["frames"]["fed"] > 1000 and s["steps"] > 500, s
     fmap = load_foreign_map(out / "map.yaml", contract, cfg)
     run = run_foreign(out / "input.log", cfg, contract, fmap, "live")
@@ -251,7 +252,7 @@ def test_shadow_on_udp_multicast(tmp_path, udp_port):
                "faults": sorted(a["faults"]), "warmup_frames": cmp["warmup_frames"], "fed": cmp["fed"],
                "jitter_p99_ms": round(cmp["jitter_p99_ms"], 2), "test_s": round(time.monotonic() - t_start, 1)}
     (tmp_path / "figures.json").write_text(json.dumps(figures))
-    print(figures)
+
 
 
 def test_shadow_without_the_trigger_fails_in_one_line(tmp_path, udp_port):

@@ -78,4 +78,4 @@ def test_shadow_on_vcan_with_canplayer(tmp_path, vcan):
                "drain_wait_s": round(waited, 1),
                "test_s": round(time.monotonic() - t_start, 1)}
     (tmp_path / "figures.json").write_text(json.dumps(figures))
-    print(figures)
+
