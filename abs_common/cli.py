@@ -61,6 +61,21 @@ def _int_in(text: str, what: str, lo: int, hi: int | None = None) -> int:
     return v
 
 
+def nonnegative(what: str) -> Any:
+    """An option type: a finite number >= 0 (``what`` names it in the one-line error)."""
+
+    def parse(text: str) -> float:
+        try:
+            v = float(text)
+        except ValueError:
+            raise argparse.ArgumentTypeError(f"expected {what}, got {text!r}") from None
+        if not (0 <= v < float("inf")):
+            raise argparse.ArgumentTypeError(f"expected {what} >= 0, got {text}")
+        return v
+
+    return parse
+
+
 def parse_sched_fifo(text: str) -> int:
     return _int_in(text, "a priority", 1, 99)
 

@@ -14,7 +14,7 @@ import can
 
 from abs_common.cli import subcommand
 from abs_common.bus import BusSpec, add_bus_arguments, open_bus, spec_from_args
-from abs_common.cli import output_dir, stop_on_signals
+from abs_common.cli import nonnegative, output_dir, stop_on_signals
 from abs_common.dbc import load_contract
 from abs_common.errors import UserError
 
@@ -50,14 +50,7 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_do)
 
 
-def _tolerance(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected a percentage, got {text!r}") from None
-    if not (v >= 0 and v < float("inf")):
-        raise argparse.ArgumentTypeError(f"expected a percentage >= 0, got {text}")
-    return v
+_tolerance = nonnegative("a percentage")
 
 
 def _out_dirs(out: str | None, logs: list[str]) -> list[Path | None]:

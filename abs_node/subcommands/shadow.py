@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from abs_common.bus import add_bus_arguments, open_bus, spec_from_args
-from abs_common.cli import mark_ready, output_dir, stop_on_signals, subcommand
+from abs_common.cli import mark_ready, nonnegative, output_dir, stop_on_signals, subcommand
 from abs_common.dbc import load_contract
 from abs_common.errors import UserError
 
@@ -38,14 +38,7 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
     p.set_defaults(func=_do)
 
 
-def _seconds(text: str) -> float:
-    try:
-        v = float(text)
-    except ValueError:
-        raise argparse.ArgumentTypeError(f"expected seconds, got {text!r}") from None
-    if not (0 <= v < float("inf")):
-        raise argparse.ArgumentTypeError(f"expected seconds >= 0, got {text}")
-    return v
+_seconds = nonnegative("seconds")
 
 
 def _do(args: argparse.Namespace) -> int:
