@@ -267,7 +267,13 @@ def recv_counted(bus: can.BusABC, timeout: float, stats: Any) -> can.Message | N
 
 
 def add_bus_arguments(parser: Any) -> None:
-    """The python-can style bus flags: ``-i``, ``-c``, ``-b``, ``--bus-kwargs``."""
+    """The python-can style bus flags: ``-i``, ``-c``, ``-b``, ``--bus-kwargs``, ``--rcvbuf``.
+
+    Not python-can's own ``can.cli.add_bus_arguments`` (python-can 4.5 and later; this
+    package supports 4.3): ours add ``-i auto`` (SocketCAN where the channel exists, else
+    udp_multicast), the receive buffer, and the fallback to the config file's ``bus:``
+    section before python-can's own configuration; the names and the ``KEY=VALUE`` form of
+    ``--bus-kwargs`` are python-can's."""
     g = parser.add_argument_group("bus (python-can terms)")
     g.add_argument(
         "-i",
