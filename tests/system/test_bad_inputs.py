@@ -39,10 +39,18 @@ class Env:
         return text.format(T=self.tmp, LOG=self.log, CFG=self.cfg, PORT=self.port, ROOT=ROOT)
 
 
+def _sigint_as_at_a_terminal() -> None:
+    """In the child before exec: SIGINT back to its default. A test run started in the
+    background of a non-interactive shell inherits SIGINT ignored (as every background job
+    there does), and a Python started so keeps ignoring it; Ctrl-C at a terminal is not
+    ignored, and that is what the interrupt cases play."""
+    signal.signal(signal.SIGINT, signal.SIG_DFL)
+
+
 def _popen(cmd: str, args: list[str], env: Env, extra_env: dict | None = None, **kw) -> subprocess.Popen:
     e = dict(os.environ, PYTHONUNBUFFERED="1", **(extra_env or {}))
     return subprocess.Popen([sys.executable, "-m", MODULE[cmd], *[env.fmt(a) for a in args]], cwd=ROOT, env=e,
-                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, **kw)
+                            stdout=subprocess.PIPE, stderr=subprocess.PIPE, text=True, preexec_fn=_sigint_as_at_a_terminal, **kw)
 
 
 def cli(cmd: str, *args: str, extra_env: dict | None = None, timeout: float = 120) -> Callable[[Env], tuple[int, str]]:
