@@ -52,7 +52,7 @@ class Timing:
     late_cycles: int = 0
     worst_lateness_us: float = 0.0
     max_cycle_us: float = 0.0
-    last_late: bool = False
+    last_late: bool | None = None
 
     def record(self, compute_us: float, lateness_us: float) -> None:
         self.cycles += 1
@@ -61,6 +61,12 @@ class Timing:
         if lateness_us > 0:
             self.late_cycles += 1
             self.worst_lateness_us = max(self.worst_lateness_us, lateness_us)
+
+    def take_late(self) -> bool | None:
+        """Whether the cycle recorded last was late, once: None until the next record (a
+        watchdog step between triggers is no cycle of its own and must not count it again)."""
+        late, self.last_late = self.last_late, None
+        return late
 
 
 @dataclass
@@ -192,7 +198,7 @@ class AbsNode:
         released = tuple(c.active and c.u < -0.5 and p[i] <= free for i, c in enumerate(ctl))
         link = self.link
         link.bus_off, link.foreign_frames, link.tx_fail_streak = self.bus_state == BUS_OFF, self.foreign_frames, self.tx_fail_streak
-        self.supervisor.check(sup, self.parser, now_ns, m, view.v_est, braking, released, self.timing.last_late, link, self._bias())
+        self.supervisor.check(sup, self.parser, now_ns, m, view.v_est, braking, released, self.timing.take_late(), link, self._bias())
         if sup.state in PASSIVE_STATES or not m.complete:
             for w in self.wheels:
                 w.passive()

@@ -213,13 +213,14 @@ class Supervisor:
         v_est: float,
         braking: tuple[bool, ...],
         released: tuple[bool, ...],
-        late: bool,
+        late: bool | None,
         link: Link | None = None,
         accel_bias_mps2: float = 0.0,
     ) -> None:
         """Run the checks of one cycle; trips FAULT, enters or leaves DEGRADED, or recovers
         per the rules. ``m``: the cycle's measurements (its ``dt`` the time they cover);
-        ``accel_bias_mps2``: the estimator's learned accelerometer bias."""
+        ``late``: whether the last measured cycle was late (None: none measured since the last
+        check); ``accel_bias_mps2``: the estimator's learned accelerometer bias."""
         if link is None:
             pass
         elif link.bus_off:
@@ -228,11 +229,11 @@ class Supervisor:
             self.trip(st, "FOREIGN_SENDER", now_ns)
         elif link.tx_fail_streak >= TX_FAILURE_CYCLES:
             self.trip(st, "TX_FAILURE", now_ns)
-        if late:
+        if late:  # None: no cycle measured since the last check (a watchdog step)
             st.late_streak += 1
             if st.late_streak >= self.overrun:
                 self.trip(st, "LOOP_OVERRUN", now_ns)
-        else:
+        elif late is not None:
             st.late_streak = 0
         if st.state == "INIT":
             if not self.all_seen(parser):

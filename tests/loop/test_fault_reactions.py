@@ -97,6 +97,37 @@ def test_loop_overrun_is_a_fault(contract):
     assert node.passive_command().data[1] & 0x30 == 0  # Mode_F, Mode_R passive
 
 
+def test_one_late_cycle_before_silence_is_a_timeout_not_an_overrun(contract):
+    """Seen in CI: the plant killed mid-stop right after one late cycle; the watchdog steps
+    that followed counted that cycle again and again and LOOP_OVERRUN beat the timeout."""
+    from abs_node.config import load_abs
+    from abs_node.node import AbsNode
+    from abs_common.wire import Encoder
+
+    node = AbsNode(load_abs(), contract)
+    enc = Encoder(contract, ["WHEEL_SPEEDS", "VEHICLE_MOTION", "BRAKE_STATUS"])
+    sig = {
+        "WHEEL_SPEEDS": {"WheelQual_F": 0, "WheelQual_R": 0, "WheelSpeed_F": 50.0, "WheelSpeed_R": 50.0},
+        "VEHICLE_MOTION": {"AccelQual": 0, "DrumQual": 0, "AccelX": 0.0, "DrumSpeed": 15.0},
+        "BRAKE_STATUS": {"PedalSwitch": 0, "MasterCylPressure": 0.0, "CaliperPressure_F": 0.0, "CaliperPressure_R": 0.0},
+    }
+    period = 5_000_000
+    for k in range(6):
+        for name in ("BRAKE_STATUS", "VEHICLE_MOTION", "WHEEL_SPEEDS"):
+            s = dict(sig[name])
+            if name == "VEHICLE_MOTION":
+                s["AccelX"] = 0.001 * (k % 3)
+            node.feed(enc.encode(name, s), k * period)
+        node.step(k * period)
+        node.timing.record(100.0, 500.0 if k == 5 else -1.0)  # the last trigger cycle was late
+    codes = []
+    for j in range(1, 8):  # silence: the watchdog steps on the period, nothing recorded
+        node.step((5 + j) * period)
+        codes.append(node.sup.fault)
+    assert "LOOP_OVERRUN" not in codes, codes
+    assert node.sup.state in ("DEGRADED", "FAULT") and node.sup.fault.endswith("TIMEOUT"), (node.sup.state, node.sup.fault)
+
+
 def test_recovery_after_fault_needs_standstill_and_pedal_release(tmp_path):
     scen = tmp_path / "rec.yaml"
     scen.write_text(
