@@ -1,7 +1,7 @@
 #!/usr/bin/env bash
 # Set everything up and run the whole test suite: the tests that need no vcan here,
 # then the vcan tests (directly where vcan0 can exist, else inside a virtme-ng VM), then
-# the deployment under systemd as PID 1 (tests/vm, in a VM of its own; only with SYSTEMD_VM=1).
+# the deployment under systemd as PID 1 (tests/vm, in a VM of its own; SYSTEMD_VM=0 skips it).
 set -euo pipefail
 cd "$(dirname "${BASH_SOURCE[0]}")/.."
 bash scripts/setup.sh
@@ -10,10 +10,10 @@ bash scripts/setup.sh
 # happens to be on the caller's PATH (an activated venv, ~/.local/bin, pyenv shims)
 env -i HOME="$HOME" PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin LANG=C.UTF-8 \
   ${VCAN_K:+VCAN_K="$VCAN_K"} bash scripts/vcan-tests.sh
-# (off by default until it has passed in CI's own runs: SYSTEMD_VM=1 runs it)
-if [ "${SYSTEMD_VM:-0}" != 0 ]; then
+# (SYSTEMD_VM=0 skips it, for a quick local run: about 8 minutes of emulated VM)
+if [ "${SYSTEMD_VM:-1}" != 0 ]; then
   env -i HOME="$HOME" PATH=/usr/local/sbin:/usr/local/bin:/usr/sbin:/usr/bin:/sbin:/bin LANG=C.UTF-8 \
     bash scripts/systemd-vm-check.sh
 else
-  echo "test.sh: the systemd VM check (tests/vm) is not run; SYSTEMD_VM=1 runs it" >&2
+  echo "test.sh: the systemd VM check (tests/vm) is skipped (SYSTEMD_VM=0)" >&2
 fi
