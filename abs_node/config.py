@@ -51,6 +51,7 @@ class PeakSeekConfig:
     settle_ms: float = field(150.0, ge=0, doc="after control starts (or a probe, or a jump), the entry's transient passes this long before the slope is measured")
     max_saturated: float = field(0.1, ge=0, le=1, doc="the target holds, and the dither stops, while more than this share of recent duties (saturation_window_ms) were full apply or full release: a valve too slow to follow")
     saturation_window_ms: float = field(1000.0, gt=0, doc="time constant of that share")
+    release_reach_s: float = field(0.3, gt=0, doc="a full release with the slip beyond the target lowers the target only where the valve at its identified rate (ga_hat) takes the pedal's whole torque (the master cylinder's) away within this long: a slower valve's full release is its own lag, not the curve")
     jump_share: float = field(0.3, gt=0, doc="a road torque this share away from its running mean is a new surface, not the curve: the slope is measured afresh after settle_ms")
     min_speed_mps: float = field(5.0, ge=0, doc="below this estimated vehicle speed the target holds: the wheel's few tooth edges per period make its slope estimate wander (seen at 2-4 m/s on a light wheel, past the peak into a lock)")
 

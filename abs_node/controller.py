@@ -63,7 +63,7 @@ class WheelController:
         ps = cfg.controller.peak_seeking
         c = cfg.controller
         valve_rate = c.ga_hat_nm_per_ms * c.beta_range[0]  # the slowest torque rate the design holds for
-        self.seeker = PeakSeeker(ps, c.b3_hat, valve_rate) if ps.enabled and law is not None and not law.always_active else None
+        self.seeker = PeakSeeker(ps, c.b3_hat, valve_rate, c.ga_hat_nm_per_ms) if ps.enabled and law is not None and not law.always_active else None
         self.seek = SeekState()
         self.seek_min_speed = ps.min_speed_mps
         self.braking_target = wheel.target_slip  # the seeker's, while it runs
@@ -146,7 +146,7 @@ class WheelController:
                     self.seeker.pause(self.seek, x2)
                 else:
                     self.braking_target = -self.seeker.step(
-                        self.seek, -lam_raw, wp.brake_gain_nm_per_bar * m.pressure_bar[i], x2, m.dt or dt, abs(c.u) >= 0.999
+                        self.seek, -lam_raw, wp.brake_gain_nm_per_bar * m.pressure_bar[i], x2, m.dt or dt, c.u, wp.brake_gain_nm_per_bar * m.master_bar
                     )
             inp.target = self.braking_target if braking else wp.spin_target_slip
             inp.supply_bar = m.master_bar if braking else self.supply_bar

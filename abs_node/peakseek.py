@@ -20,8 +20,16 @@ controlled, this seeker moves its target towards the peak:
   there anyway) or the estimate is noise; the entry's transient (``settle_ms``) and a
   jump of the road's torque (``jump_share``: a new surface) are not measured, and the
   target stops, without dither, while the valve is often at its limit (``max_saturated``
-  over ``saturation_window_ms``: a slow actuator's slip follows the valve, not the
-  dither, and a dither past the peak is a lock it cannot catch).
+  over ``saturation_window_ms``: a slow actuator's slip follows the valve, not the dither,
+  and a dither past the peak is a lock it cannot catch), coming down to the configured
+  target if it was above it (never up: a target lowered by the next rule stays);
+- a full release while the slip still runs beyond the target, with a valve that can
+  follow the dither and take the pedal's whole torque away within ``release_reach_s``
+  (at the identified ga_hat), says the curve falls there faster than
+  the loop can hold (a sharp peak below the target): the target comes down at
+  ``rate_per_s`` while it lasts. (A slower valve's full release is the valve's lag, not
+  the curve: seen lowering the target to the range's floor on a 1 N m/ms valve; the
+  pedal's torque, not the present one, which is small on ice for any valve.)
 
 A pure step function of explicit inputs and the step's dt, like the laws.
 """
@@ -57,12 +65,15 @@ class SeekState:
 
 
 class PeakSeeker:
-    def __init__(self, cfg: PeakSeekConfig, b3_hat: float, valve_rate_nm_per_ms: float = math.inf) -> None:
+    def __init__(self, cfg: PeakSeekConfig, b3_hat: float, valve_rate_nm_per_ms: float = math.inf,
+                 full_rate_nm_per_ms: float = math.inf) -> None:
         """``valve_rate_nm_per_ms``: the slowest torque rate of the valves at full duty (the
-        identified ga_hat times the lower end of beta_range)."""
+        identified ga_hat times the lower end of beta_range); ``full_rate_nm_per_ms``: their
+        identified rate at full duty (ga_hat)."""
         self.cfg = cfg
         self.jw = 1.0 / b3_hat  # kg m^2
         self.valve_rate = valve_rate_nm_per_ms * 1000.0  # N m/s
+        self.full_rate = full_rate_nm_per_ms * 1000.0  # N m/s
         self.w_d = 2.0 * math.pi * cfg.dither_hz
 
     def can_follow(self, st: SeekState, road_nm: float, x1: float) -> bool:
@@ -92,19 +103,30 @@ class PeakSeeker:
             return st.lam_c
         return st.lam_c * (1.0 + self.cfg.dither * math.sin(2.0 * math.pi * self.cfg.dither_hz * st.t))
 
-    def step(self, st: SeekState, lam_mag: float, tb_nm: float, omega: float, dt: float, saturated: bool = False) -> float:
+    def step(self, st: SeekState, lam_mag: float, tb_nm: float, omega: float, dt: float, duty: float = 0.0,
+             tb_max_nm: float = math.inf) -> float:
         """A fresh sample: slip magnitude ``lam_mag``, brake torque ``tb_nm``, wheel speed
-        ``omega`` (rad/s), ``dt`` s since the last; ``saturated``: the last duty was full
-        apply or full release. Returns the next target's magnitude."""
+        ``omega`` (rad/s), ``dt`` s since the last; ``duty``: the last signed valve duty
+        (+1 full apply, -1 full release); ``tb_max_nm``: the torque the driver's pedal
+        asks for (the master cylinder's). Returns the next target's magnitude."""
         c = self.cfg
+        settle = c.settle_ms / 1000.0
         a_sat = min(dt / (c.saturation_window_ms / 1000.0), 1.0) if dt > 0 else 0.0
-        st.sat += a_sat * ((1.0 if saturated else 0.0) - st.sat)
+        st.sat += a_sat * ((1.0 if abs(duty) >= 0.999 else 0.0) - st.sat)
         x1 = omega / max(1.0 - lam_mag, 0.05)
         st.slow = not self.can_follow(st, st.m_f if st.started else tb_nm, x1)
-        if st.slow or st.sat > c.max_saturated:
-            # no slope to trust: back towards the configured target, which needs none
-            step = c.rate_per_s * dt
-            st.lam_c += max(-step, min(step, st.lam_0 - st.lam_c))
+        step = c.rate_per_s * dt
+        if (st.slow or st.sat > c.max_saturated) and st.lam_c > st.lam_0:
+            # no slope to trust: back down towards the configured target, which needs none
+            # (never up: a target the seeker lowered was lowered for a reason)
+            st.lam_c -= min(step, st.lam_c - st.lam_0)
+        quick = tb_max_nm <= c.release_reach_s * self.full_rate  # the valve takes the pedal's torque away in time
+        if duty <= -0.999 and quick and not st.slow and st.since >= settle and lam_mag > st.lam_c:
+            # full release and the slip still beyond the target, with a valve that takes the
+            # pedal's whole torque away within release_reach_s and swings the dither's: the
+            # curve falls there faster than the loop can hold (past a sharp peak, the slip
+            # runs away): down towards the stable side
+            st.lam_c = max(st.lam_c - step, c.slip_range[0])
         # the road's torque one sample back, from the central difference around it: the
         # speed noise of that sample is in its slip but not in the torque (a shared noise
         # would correlate them, a slope that is not the tyre's)

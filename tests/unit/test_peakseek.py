@@ -18,7 +18,7 @@ B3 = 1.4  # 1/(kg m^2)
 FZ_R = 3000.0 * 0.3  # wheel load times radius, N m
 
 
-def drive(surface, start: float, seconds: float, saturated: bool = False, noise: float = 0.0, jump_at: float | None = None,
+def drive(surface, start: float, seconds: float, duty: float = 0.0, noise: float = 0.0, jump_at: float | None = None,
           after=None, seed: int = 1):
     """Slip magnitude follows the seeker's target with a 15 ms lag; returns the target centres."""
     rng = np.random.default_rng(seed)
@@ -38,7 +38,7 @@ def drive(surface, start: float, seconds: float, saturated: bool = False, noise:
         road = FZ_R * float(surf.mu(lam))
         tb = road - (1.0 / B3) * (omega - omega_prev) / DT  # the brake torque that makes this motion
         omega_prev = omega
-        target = seeker.step(st, 1 - omega / x1, tb, omega, DT, saturated)
+        target = seeker.step(st, 1 - omega / x1, tb, omega, DT, duty)
         centres.append(st.lam_c)
     return np.array(centres)
 
@@ -64,7 +64,7 @@ def test_comes_down_from_beyond_the_peak():
 
 
 def test_holds_while_the_valve_saturates():
-    c = drive(peak_surface(0.25, 0.8), 0.1, 2.0, saturated=True)
+    c = drive(peak_surface(0.25, 0.8), 0.1, 2.0, duty=1.0)
     assert np.all(c == pytest.approx(0.1))
 
 
@@ -114,3 +114,36 @@ def test_the_target_holds_below_the_seekers_minimum_speed():
     assert steps == [] and w.braking_target == cfg.front.target_slip
     at(6.0, 0.12)
     assert steps == [1]
+
+
+def _released(valve_rate: float, seconds: float, full_rate: float = 20.0) -> tuple[list[float], PeakSeekConfig]:
+    """Full release every sample while the slip stays at 0.15, beyond a target of 0.1 (a
+    wheel running away past a sharp peak); returns the target centres."""
+    cfg = PeakSeekConfig(enabled=True)
+    seeker, st = PeakSeeker(cfg, B3, valve_rate, full_rate), SeekState()
+    x1 = 60.0
+    seeker.start(st, 0.1, x1 * 0.85)
+    out = []
+    for _ in range(int(seconds / DT)):
+        seeker.step(st, 0.15, 500.0, x1 * 0.85, DT, -1.0, 1000.0)  # a pedal of 1000 N m
+        out.append(st.lam_c)
+    return out, cfg
+
+
+def test_a_full_release_beyond_the_target_lowers_it():
+    # seen in the family campaign: a peak at slip 0.05, mu 1.2; the target held at 0.1 and the
+    # wheel ran away past the peak again and again with the valve at full release
+    c, cfg = _released(20.0, 0.25)
+    n_settle = int(cfg.settle_ms / 1000 / DT)
+    assert all(x == pytest.approx(0.1) for x in c[: n_settle - 1])  # not during the entry's transient
+    assert c[-1] < 0.1 - 0.8 * cfg.rate_per_s * (0.25 - cfg.settle_ms / 1000)  # then down at about rate_per_s
+    assert min(c) >= cfg.slip_range[0]
+
+
+def test_a_slow_valves_full_release_is_the_valves_not_the_curves():
+    c, _ = _released(0.001, 0.4)  # a valve that cannot swing the dither's torque
+    assert all(x == pytest.approx(0.1) for x in c)
+    # nor one that takes longer than release_reach_s to take the pedal's 1000 N m away (1 N m/ms:
+    # 1 s): seen lowering the target to the range's floor on a wet road (efficiency 0.62)
+    c, _ = _released(20.0, 0.4, full_rate=1.0)
+    assert all(x == pytest.approx(0.1) for x in c)
