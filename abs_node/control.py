@@ -87,6 +87,7 @@ class Law(Protocol):
     updates_omega_prev: bool  # keeps WheelControlState.omega_prev itself while active
     filtered: bool  # takes the low-passed slip (controller.slip_filter); a relay takes the latest
     always_active: bool  # active whenever the pedal is applied (no activation by slip, no exit by speed)
+    relay: bool  # its duty sits at a limit by design (full apply or release): a saturated duty says nothing about the tyre
 
     def enter(self, st: "WheelControlState", mode: int, lam: float, x1: float, x2: float, tb_now: float, omega: float) -> None: ...
 
@@ -138,6 +139,7 @@ class SlipLaw:
     updates_omega_prev = False
     filtered = True
     always_active = False
+    relay = False  # the pure sliding mode (``smc``) is one: set in _setup
 
     def __init__(self, cfg: AbsConfig, kv_dt: float) -> None:
         """``kv_dt``: the gain times the period, resolved by ``design.resolve_kv_dt``."""
@@ -178,6 +180,7 @@ class SlipLaw:
         edges_per_rev: int,
     ) -> None:
         self.law = law
+        self.relay = law == "smc"
         self.b3_hat = b3_hat
         self.ga_hat = ga_hat_nm_per_ms * 1000.0  # N m/s
         self.kv = kv
@@ -340,6 +343,7 @@ class RuleBasedAbs:
     updates_omega_prev = True
     filtered = True
     always_active = False
+    relay = True
 
     def __init__(self, cfg: AbsConfig) -> None:
         r = cfg.rule_based
@@ -400,6 +404,7 @@ class BangBang:
     updates_omega_prev = False
     filtered = False
     always_active = False
+    relay = True
 
     def __init__(self, cfg: AbsConfig) -> None:
         self.band = cfg.bang_bang.deadband
@@ -437,6 +442,7 @@ class Excitation:
     updates_omega_prev = False
     filtered = True
     always_active = True
+    relay = False
     COAST_S = 0.25
     STEP_NM = 40.0
     HOLD_S = 0.4

@@ -63,7 +63,7 @@ class WheelController:
         ps = cfg.controller.peak_seeking
         c = cfg.controller
         valve_rate = c.ga_hat_nm_per_ms * c.beta_range[0]  # the slowest torque rate the design holds for
-        self.seeker = PeakSeeker(ps, c.b3_hat, valve_rate, c.ga_hat_nm_per_ms) if ps.enabled and law is not None and not law.always_active else None
+        self.seeker = PeakSeeker(ps, c.b3_hat, valve_rate, c.ga_hat_nm_per_ms, law.relay) if ps.enabled and law is not None and not law.always_active else None
         self.seek = SeekState()
         self.seek_min_speed = ps.min_speed_mps
         self.braking_target = wheel.target_slip  # the seeker's, while it runs

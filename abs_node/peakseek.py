@@ -29,7 +29,8 @@ controlled, this seeker moves its target towards the peak:
   the loop can hold (a sharp peak below the target): the target comes down at
   ``rate_per_s`` while it lasts. (A slower valve's full release is the valve's lag, not
   the curve: seen lowering the target to the range's floor on a 1 N m/ms valve; the
-  pedal's torque, not the present one, which is small on ice for any valve.)
+  pedal's torque, not the present one, which is small on ice for any valve. Nor is it
+  for a relay law, whose duty is at a limit by design.)
 
 A pure step function of explicit inputs and the step's dt, like the laws.
 """
@@ -66,11 +67,14 @@ class SeekState:
 
 class PeakSeeker:
     def __init__(self, cfg: PeakSeekConfig, b3_hat: float, valve_rate_nm_per_ms: float = math.inf,
-                 full_rate_nm_per_ms: float = math.inf) -> None:
+                 full_rate_nm_per_ms: float = math.inf, relay: bool = False) -> None:
         """``valve_rate_nm_per_ms``: the slowest torque rate of the valves at full duty (the
         identified ga_hat times the lower end of beta_range); ``full_rate_nm_per_ms``: their
-        identified rate at full duty (ga_hat)."""
+        identified rate at full duty (ga_hat); ``relay``: the law's duty is at a limit by
+        design (bang-bang, rule-based, the pure sliding mode), so a full release is no
+        evidence of the curve."""
         self.cfg = cfg
+        self.relay = relay
         self.jw = 1.0 / b3_hat  # kg m^2
         self.valve_rate = valve_rate_nm_per_ms * 1000.0  # N m/s
         self.full_rate = full_rate_nm_per_ms * 1000.0  # N m/s
@@ -121,7 +125,7 @@ class PeakSeeker:
             # (never up: a target the seeker lowered was lowered for a reason)
             st.lam_c -= min(step, st.lam_c - st.lam_0)
         quick = tb_max_nm <= c.release_reach_s * self.full_rate  # the valve takes the pedal's torque away in time
-        if duty <= -0.999 and quick and not st.slow and st.since >= settle and lam_mag > st.lam_c:
+        if duty <= -0.999 and quick and not self.relay and not st.slow and st.since >= settle and lam_mag > st.lam_c:
             # full release and the slip still beyond the target, with a valve that takes the
             # pedal's whole torque away within release_reach_s and swings the dither's: the
             # curve falls there faster than the loop can hold (past a sharp peak, the slip

@@ -116,11 +116,11 @@ def test_the_target_holds_below_the_seekers_minimum_speed():
     assert steps == [1]
 
 
-def _released(valve_rate: float, seconds: float, full_rate: float = 20.0) -> tuple[list[float], PeakSeekConfig]:
+def _released(valve_rate: float, seconds: float, full_rate: float = 20.0, relay: bool = False) -> tuple[list[float], PeakSeekConfig]:
     """Full release every sample while the slip stays at 0.15, beyond a target of 0.1 (a
     wheel running away past a sharp peak); returns the target centres."""
     cfg = PeakSeekConfig(enabled=True)
-    seeker, st = PeakSeeker(cfg, B3, valve_rate, full_rate), SeekState()
+    seeker, st = PeakSeeker(cfg, B3, valve_rate, full_rate, relay), SeekState()
     x1 = 60.0
     seeker.start(st, 0.1, x1 * 0.85)
     out = []
@@ -147,3 +147,16 @@ def test_a_slow_valves_full_release_is_the_valves_not_the_curves():
     # 1 s): seen lowering the target to the range's floor on a wet road (efficiency 0.62)
     c, _ = _released(20.0, 0.4, full_rate=1.0)
     assert all(x == pytest.approx(0.1) for x in c)
+
+
+def test_a_relay_laws_full_release_is_its_design():
+    # bang-bang releases in full whenever the slip is beyond the target: seen taking the
+    # baselines' targets to the range's floor (bang-bang 0.770 -> 0.562 on the 0.25 peak)
+    c, _ = _released(20.0, 0.4, relay=True)
+    assert all(x == pytest.approx(0.1) for x in c)
+    from abs_node.config import load_abs
+    from abs_node.controller import make_law
+
+    laws = {name: make_law(load_abs(None, {"controller": {"law": name}}, "test"))[0].relay
+            for name in ("robust", "smc", "smc_boundary_layer", "bang_bang", "rule_based")}
+    assert laws == {"robust": False, "smc": True, "smc_boundary_layer": False, "bang_bang": True, "rule_based": True}
