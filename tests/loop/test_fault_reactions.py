@@ -70,27 +70,43 @@ def test_fault_reaches_passive_in_time(tmp_path, contract, fault):
         assert cmd.get(sig).min() >= 0 and cmd.get(sig).max() <= 100
 
 
-def test_loop_overrun_is_a_fault(contract):
-    from abs_node.config import load_abs
-    from abs_node.node import AbsNode
-    from abs_common.wire import Encoder
+PERIOD_NS = round(PERIOD * 1e9)
 
-    node = AbsNode(load_abs(), contract)
-    enc = Encoder(contract, ["WHEEL_SPEEDS", "VEHICLE_MOTION", "BRAKE_STATUS"])
-    sig = {
-        "WHEEL_SPEEDS": {"WheelQual_F": 0, "WheelQual_R": 0, "WheelSpeed_F": 50.0, "WheelSpeed_R": 50.0},
-        "VEHICLE_MOTION": {"AccelQual": 0, "DrumQual": 0, "AccelX": 0.0, "DrumSpeed": 15.0},
-        "BRAKE_STATUS": {"PedalSwitch": 0, "MasterCylPressure": 0.0, "CaliperPressure_F": 0.0, "CaliperPressure_R": 0.0},
-    }
-    for k in range(10):
-        now = k * 5_000_000
+
+class _RollingNode:
+    """A node fed the frames of a vehicle rolling free (no pedal), one cycle at a time, with
+    the loop's lateness recorded by hand."""
+
+    def __init__(self, contract) -> None:  # noqa: ANN001
+        from abs_common.wire import Encoder
+        from abs_node.config import load_abs
+        from abs_node.node import AbsNode
+
+        self.node = AbsNode(load_abs(), contract)
+        self.enc = Encoder(contract, ["WHEEL_SPEEDS", "VEHICLE_MOTION", "BRAKE_STATUS"])
+        self.sig = {
+            "WHEEL_SPEEDS": {"WheelQual_F": 0, "WheelQual_R": 0, "WheelSpeed_F": 50.0, "WheelSpeed_R": 50.0},
+            "VEHICLE_MOTION": {"AccelQual": 0, "DrumQual": 0, "AccelX": 0.0, "DrumSpeed": 15.0},
+            "BRAKE_STATUS": {"PedalSwitch": 0, "MasterCylPressure": 0.0, "CaliperPressure_F": 0.0, "CaliperPressure_R": 0.0},
+        }
+
+    def cycle(self, k: int, lateness_us: float) -> None:
+        """Cycle ``k``: its frames, the step on the trigger, its lateness recorded."""
+        now = k * PERIOD_NS
         for name in ("BRAKE_STATUS", "VEHICLE_MOTION", "WHEEL_SPEEDS"):
-            s = dict(sig[name])
+            s = dict(self.sig[name])
             if name == "VEHICLE_MOTION":
                 s["AccelX"] = 0.001 * (k % 3)
-            node.feed(enc.encode(name, s), now)
-        node.step(now)
-        node.timing.record(100.0, 500.0 if k >= 5 else -1.0)  # late from cycle 5 on
+            self.node.feed(self.enc.encode(name, s), now)
+        self.node.step(now)
+        self.node.timing.record(100.0, lateness_us)
+
+
+def test_loop_overrun_is_a_fault(contract):
+    r = _RollingNode(contract)
+    node = r.node
+    for k in range(10):
+        r.cycle(k, 500.0 if k >= 5 else -1.0)  # late from cycle 5 on
         if k < 7:
             assert node.sup.state != "FAULT"
     assert node.sup.state == "FAULT" and node.sup.fault == "LOOP_OVERRUN"
@@ -100,29 +116,13 @@ def test_loop_overrun_is_a_fault(contract):
 def test_one_late_cycle_before_silence_is_a_timeout_not_an_overrun(contract):
     """Seen in CI: the plant killed mid-stop right after one late cycle; the watchdog steps
     that followed counted that cycle again and again and LOOP_OVERRUN beat the timeout."""
-    from abs_node.config import load_abs
-    from abs_node.node import AbsNode
-    from abs_common.wire import Encoder
-
-    node = AbsNode(load_abs(), contract)
-    enc = Encoder(contract, ["WHEEL_SPEEDS", "VEHICLE_MOTION", "BRAKE_STATUS"])
-    sig = {
-        "WHEEL_SPEEDS": {"WheelQual_F": 0, "WheelQual_R": 0, "WheelSpeed_F": 50.0, "WheelSpeed_R": 50.0},
-        "VEHICLE_MOTION": {"AccelQual": 0, "DrumQual": 0, "AccelX": 0.0, "DrumSpeed": 15.0},
-        "BRAKE_STATUS": {"PedalSwitch": 0, "MasterCylPressure": 0.0, "CaliperPressure_F": 0.0, "CaliperPressure_R": 0.0},
-    }
-    period = 5_000_000
+    r = _RollingNode(contract)
+    node = r.node
     for k in range(6):
-        for name in ("BRAKE_STATUS", "VEHICLE_MOTION", "WHEEL_SPEEDS"):
-            s = dict(sig[name])
-            if name == "VEHICLE_MOTION":
-                s["AccelX"] = 0.001 * (k % 3)
-            node.feed(enc.encode(name, s), k * period)
-        node.step(k * period)
-        node.timing.record(100.0, 500.0 if k == 5 else -1.0)  # the last trigger cycle was late
+        r.cycle(k, 500.0 if k == 5 else -1.0)  # the last trigger cycle was late
     codes = []
     for j in range(1, 8):  # silence: the watchdog steps on the period, nothing recorded
-        node.step((5 + j) * period)
+        node.step((5 + j) * PERIOD_NS)
         codes.append(node.sup.fault)
     assert "LOOP_OVERRUN" not in codes, codes
     assert node.sup.state in ("DEGRADED", "FAULT") and node.sup.fault.endswith("TIMEOUT"), (node.sup.state, node.sup.fault)
