@@ -125,7 +125,7 @@ class PeakSeeker:
             # (never up: a target the seeker lowered was lowered for a reason)
             st.lam_c -= min(step, st.lam_c - st.lam_0)
         quick = tb_max_nm <= c.release_reach_s * self.full_rate  # the valve takes the pedal's torque away in time
-        if duty <= -0.999 and quick and not self.relay and not st.slow and st.since >= settle and lam_mag > st.lam_c:
+        if duty <= -0.999 and lam_mag > st.lam_c and quick and not self.relay and not st.slow and st.since >= settle:
             # full release and the slip still beyond the target, with a valve that takes the
             # pedal's whole torque away within release_reach_s and swings the dither's: the
             # curve falls there faster than the loop can hold (past a sharp peak, the slip
@@ -146,7 +146,7 @@ class PeakSeeker:
             return self.target(st)
         lam_mag = lam_then
         st.since += dt
-        if st.since < c.settle_ms / 1000.0:  # the entry's transient: not the tyre's curve
+        if st.since < settle:  # the entry's transient: not the tyre's curve
             return self.target(st)
         if not st.started:  # the first sample after it seeds the averages
             st.m_f, st.m_l, st.started, st.n = road, lam_mag, True, 0.0
