@@ -60,6 +60,9 @@ class WheelControlState:
     held_s: float = 0.0  # time since the last slip sample used, s (the samples' own dt summed)
     probing: bool = False  # released for the speed estimator's probe (or reapplying after it)
     tb_before: float = 0.0  # the brake torque as the probe began, N m
+    settled_s: float = 0.0  # s the slip has stayed near its target (the robust law's rebuild)
+    rebuilding: bool = False  # full apply after the slip fell far below a settled target
+    unsettled_s: float = 0.0  # s since the slip left the band about its target
 
 
 @dataclass(slots=True)
@@ -92,6 +95,14 @@ class Law(Protocol):
     def enter(self, st: "WheelControlState", mode: int, lam: float, x1: float, x2: float, tb_now: float, omega: float) -> None: ...
 
     def update(self, st: "WheelControlState", inp: LawInput) -> float: ...
+
+
+REBUILD_REACH_S = 0.3  # s: the rebuild only where full apply takes the pedal's torque within this long
+REBUILD_MIN_SPEED_MPS = 5.0  # and above this vehicle speed
+REBUILD_SETTLED_S = 0.1  # after the slip stayed this long within REBUILD_BAND of its target
+REBUILD_BAND = 0.25  # share of the target
+REBUILD_FALL_S = 0.03  # the settling counts this long after the slip left that band
+REBUILD_SWING = 1.5  # a slip beyond this many targets has swung past it (a sharp peak): no settling
 
 
 def gain_x(mode: int, x1: float, x2: float, lam: float) -> float:
@@ -156,6 +167,7 @@ class SlipLaw:
             dt=cfg.dt,
             measurement_delay=c.total_delay,
             edges_per_rev=c.wheel_edges_per_rev,
+            rebuild_share=c.rebuild_share,
         )
 
     @classmethod
@@ -178,6 +190,7 @@ class SlipLaw:
         dt: float,
         measurement_delay: float,
         edges_per_rev: int,
+        rebuild_share: float = 0.0,
     ) -> None:
         self.law = law
         self.relay = law == "smc"
@@ -193,6 +206,7 @@ class SlipLaw:
         self.lag_avg = self.tau * (1.0 - self.lag_end / dt)
         self.d = measurement_delay
         self.teeth = edges_per_rev
+        self.rebuild = rebuild_share if law == "robust" else 0.0
 
     def enter(self, st: WheelControlState, mode: int, lam: float, x1: float, x2: float, tb_now: float, omega: float) -> None:
         """Bumpless start: the torque model and w match the torque applied now."""
@@ -206,7 +220,7 @@ class SlipLaw:
         if inp.new_edge or st.held >= MAX_HOLD:
             x = gain_x(st.mode, inp.x1, inp.x2, inp.lam)
             d = self.measurement_delay(inp.x2, inp.dt)
-            u = self.step(st, inp.lam, inp.target, x, inp.tb_max, inp.dt, d, since)
+            u = self.step(st, inp.lam, inp.target, x, inp.tb_max, inp.dt, d, since, inp.x1 * inp.radius_m)
             st.held = 0
             st.held_s = 0.0
             return u
@@ -235,6 +249,8 @@ class SlipLaw:
         st.u = 0.0
         st.held = 0
         st.held_s = 0.0
+        st.settled_s = st.unsettled_s = 0.0
+        st.rebuilding = False
 
     def measurement_delay(self, omega: float, dt: float) -> float:
         """Periods the slip measurement trails its sample: the configured base plus half
@@ -263,9 +279,11 @@ class SlipLaw:
         dt: float,
         d: float = 0.0,
         dt_sample: float | None = None,
+        v_mps: float = 0.0,
     ) -> float:
         """One control step. ``dt`` is the period the duty will act for; ``dt_sample``
-        the time since the last slip sample used (dt unless periods were held)."""
+        the time since the last slip sample used (dt unless periods were held); ``v_mps``
+        the vehicle's estimated speed (the rebuild acts only above REBUILD_MIN_SPEED_MPS)."""
         e = lam - lam_t
         ds = (lam - st.lam) / (dt_sample or dt)
         if self.law == "robust":
@@ -285,9 +303,39 @@ class SlipLaw:
             u = sat(need / (dt - self.lag_end), -1.0, 1.0)
         else:
             u = sat((tbc - tb0) / (ga * dt), -1.0, 1.0)
+        if self.rebuild > 0.0 and self._rebuild(st, lam, lam_t, tb_max, dt_sample or dt, v_mps):
+            u = 1.0
         self._advance(st, u, tb_max, dt, x, d)
         st.lam = lam
         return u
+
+    def _rebuild(self, st: WheelControlState, lam: float, lam_t: float, tb_max: float, dt: float, v_mps: float) -> bool:
+        """Whether this step is a full-apply rebuild: the slip, settled near the target for
+        REBUILD_SETTLED_S, fell below rebuild_share of it (a grippier road), until it is back
+        above that share. There the law's torque rises only by (x/b3_hat) kv e per period,
+        which a stiff tyre's rising side absorbs (seen: 130 ms back to the target after a
+        wet-to-dry step). Only where the valve takes the pedal's torque within
+        REBUILD_REACH_S (a slower one would rebuild for the whole stop: a relay), above
+        REBUILD_MIN_SPEED_MPS (below it a wheel's few tooth edges per period make its slip
+        reading coarse), and not after the slip swung past the target (a sharp peak:
+        there the law's gentle reapply is what holds the wheel). A period held for want
+        of a tooth edge holds the valves as ever."""
+        if st.mode != BRAKE or lam_t >= 0.0:
+            return False
+        under = lam > self.rebuild * lam_t
+        if st.rebuilding:
+            st.rebuilding = under and v_mps > REBUILD_MIN_SPEED_MPS
+        elif under and st.settled_s >= REBUILD_SETTLED_S and v_mps > REBUILD_MIN_SPEED_MPS and tb_max <= REBUILD_REACH_S * self.ga_hat:
+            st.rebuilding = True
+        if abs(lam - lam_t) < REBUILD_BAND * -lam_t:
+            st.settled_s, st.unsettled_s = st.settled_s + dt, 0.0
+        elif lam < REBUILD_SWING * lam_t:  # far past the target: a swing, the settling is gone
+            st.settled_s = st.unsettled_s = 0.0
+        else:  # a jump's fall takes a few samples: the settling counts for REBUILD_FALL_S after
+            st.unsettled_s += dt
+            if st.unsettled_s > REBUILD_FALL_S:
+                st.settled_s = 0.0
+        return st.rebuilding
 
     def continue_release(self, st: WheelControlState, tb_max: float, dt: float, x: float, d: float) -> float:
         """A period without a new slip sample in which the last release goes on: the

@@ -56,6 +56,7 @@ class WheelController:
         self.st = WheelControlState()
         self.act = cfg.activation
         self.alpha = cfg.controller.slip_filter
+        self.filter_speed = cfg.controller.slip_filter_speed_mps
         self.supply_bar = cfg.controller.supply_bar
         self.radius = wheel.radius_m
         self.dt = cfg.dt
@@ -96,7 +97,10 @@ class WheelController:
         x2 = m.omega[i]
         lam = lam_raw = slip_braking(x1, x2)
         if m.fresh and self.alpha < 1.0 and (self.law is None or self.law.filtered):
-            lam = c.lam_f = c.lam_f + self.alpha * (lam - c.lam_f) if c.active else lam
+            a = self.alpha
+            if self.filter_speed is not None and v > self.filter_speed:
+                a *= self.filter_speed / v  # the speed noise grows with the speed
+            lam = c.lam_f = c.lam_f + a * (lam - c.lam_f) if c.active else lam
         if self.law is None or not (m.fresh or self.law.always_active):  # no law, or no new sample: hold
             return lam, 0.0
         wp = self.wheel

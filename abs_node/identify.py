@@ -66,6 +66,7 @@ class WheelFound:
     radius_m: float | None = None  # rolling radius: the speed reference over the wheel speed, rolling free
     speed_delay_periods: float | None = None  # the speed's central difference against the pressure reading
     speed_noise_rad_s: float | None = None  # the speed reading's noise, rolling free: std of its first difference / sqrt(2)
+    noise_speed_mps: float | None = None  # the drum's speed where that noise was measured
     notes: list[str] = field(default_factory=list)
 
     def rates(self) -> tuple[float, float] | None:
@@ -180,6 +181,7 @@ def _wheel(data: LogData, cfg: AbsConfig, i: int) -> WheelFound:
             # white noise on each reading: its first difference has twice the variance (the
             # drum's own deceleration is the difference's mean)
             found.speed_noise_rad_s = float(np.std(np.diff(w[m])) / math.sqrt(2.0))
+            found.noise_speed_mps = float(np.mean(np.interp(tw[m], vm.t, vm.get("DrumSpeed"))))
     # ---- the peak slip, on the slow apply with the wheel on the drum
     if slow and found.b3 and vm is not None and len(vm):
         m = (tw >= slow[1]) & (tw <= slow[2] + 0.05)
@@ -320,6 +322,9 @@ def fragment(found: Identification, cfg: AbsConfig) -> dict[str, Any]:
     noise = [w.speed_noise_rad_s for w in found.wheels if w.speed_noise_rad_s]
     if noise and ga and (b3 or cfg.controller.b3_hat):
         c["slip_filter"] = round(slip_filter(max(noise), 0.5 * (ga[0] + ga[1]), b3 or cfg.controller.b3_hat, cfg.dt, cfg.controller.slip_filter), 4)
+        speeds = [w.noise_speed_mps for w in found.wheels if w.noise_speed_mps]
+        if speeds:  # sized at this speed; the noise grows with it (edge-timing jitter)
+            c["slip_filter_speed_mps"] = round(min(speeds), 2)
     for name, w in zip(WHEELS, found.wheels):
         wheel: dict[str, Any] = {}
         if w.radius_m:

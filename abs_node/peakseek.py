@@ -18,10 +18,16 @@ controlled, this seeker moves its target towards the peak:
   ``elasticity_full_rate`` beyond a deadband: up the rising side of the curve, back down
   beyond the peak, and not at all where the curve is flat (the peak's efficiency is
   there anyway) or the estimate is noise; the entry's transient (``settle_ms``) and a
-  jump of the road's torque (``jump_share``: a new surface) are not measured, and the
-  target stops, without dither, while the valve is often at its limit (``max_saturated``
-  over ``saturation_window_ms``: a slow actuator's slip follows the valve, not the dither,
-  and a dither past the peak is a lock it cannot catch), coming down to the configured
+  jump of the road's torque (``jump_share``: a new surface; confirmed by the next
+  JUMP_CONFIRM samples, it starts the target afresh from the configured one,
+  ``jump_restart``, except under a relay law, whose phases make such jumps) are not
+  measured, and the
+  target stops, without dither, while the valve is often held at its limit (the same
+  limit two samples in a row, ``max_saturated`` over ``saturation_window_ms``: a slow
+  actuator's slip follows the valve, not the dither, and a dither past the peak is a
+  lock it cannot catch; a duty thrown between full apply and full release by a noisy
+  speed reading is not one, the valve follows its mean; under a relay law every limit
+  counts, its duty is there by design), coming down to the configured
   target if it was above it (never up: a target lowered by the next rule stays);
 - a full release while the slip still runs beyond the target, with a valve that can
   follow the dither and take the pedal's whole torque away within ``release_reach_s``
@@ -56,6 +62,7 @@ class SeekState:
     started: bool = False
     n: float = 0.0  # s the averages have run
     sat: float = 0.0  # running share of saturated duties
+    limit_prev: float = 0.0  # the last duty's limit: +1 full apply, -1 full release, 0 neither
     slow: bool = False  # the valve cannot swing the torque the dither needs
     since: float = 0.0  # s since control started, a probe ended or the road's torque jumped
     omega_pp: float = 0.0  # the wheel speed two samples back, rad/s
@@ -63,6 +70,12 @@ class SeekState:
     tb_pp: float = 0.0  # the one before
     lam_prev: float = 0.0  # and slip magnitude
     dt_prev: float = 0.0  # and its dt (0: none yet)
+    jump_n: int = 0  # samples beyond the road torque's mean since a jump (0: none pending)
+    jump_ref: float = 0.0  # that mean, N m
+    jump_dir: float = 0.0  # the jump's sign
+
+
+JUMP_CONFIRM = 3  # samples after a jump that must stay beyond it for a new surface
 
 
 class PeakSeeker:
@@ -92,14 +105,16 @@ class PeakSeeker:
         lo, hi = self.cfg.slip_range
         st.t, st.lam_c, st.omega_prev, st.started, st.dt_prev = 0.0, min(max(target_mag, lo), hi), omega, False, 0.0
         st.lam_0 = st.lam_c
-        st.tb_prev = st.tb_pp = st.sat = 0.0
+        st.tb_prev = st.tb_pp = st.sat = st.limit_prev = 0.0
         st.slow = False
         st.since = 0.0
+        st.jump_n = 0
 
     def pause(self, st: SeekState, omega: float) -> None:
         """A cycle out of slip control (a probe of the speed estimator): the target stays,
         the averages start afresh once control resumes."""
         st.omega_prev, st.started, st.since, st.dt_prev = omega, False, 0.0, 0.0
+        st.jump_n = 0  # the probe's own release and reapply are no surface
 
     def target(self, st: SeekState) -> float:
         """This step's target slip magnitude: the centre plus the dither."""
@@ -116,7 +131,11 @@ class PeakSeeker:
         c = self.cfg
         settle = c.settle_ms / 1000.0
         a_sat = min(dt / (c.saturation_window_ms / 1000.0), 1.0) if dt > 0 else 0.0
-        st.sat += a_sat * ((1.0 if abs(duty) >= 0.999 else 0.0) - st.sat)
+        at_limit = 1.0 if duty >= 0.999 else -1.0 if duty <= -0.999 else 0.0
+        # the same limit twice in a row (a relay law's every limit: its duty is there by design)
+        held = at_limit != 0.0 and (self.relay or at_limit == st.limit_prev)
+        st.limit_prev = at_limit
+        st.sat += a_sat * ((1.0 if held else 0.0) - st.sat)
         x1 = omega / max(1.0 - lam_mag, 0.05)
         st.slow = not self.can_follow(st, st.m_f if st.started else tb_nm, x1)
         step = c.rate_per_s * dt
@@ -146,6 +165,13 @@ class PeakSeeker:
             return self.target(st)
         lam_mag = lam_then
         st.since += dt
+        if st.jump_n:  # a jump seen: a new surface once the next samples stay beyond it too
+            if (road - st.jump_ref) * st.jump_dir > c.jump_share * st.jump_ref:
+                st.jump_n += 1
+                if st.jump_n > JUMP_CONFIRM:  # the target found belonged to the old surface
+                    st.lam_c, st.jump_n = st.lam_0, 0  # (up too: a target lowered on the old surface was lowered for it)
+            else:  # one sample's noise
+                st.jump_n = 0
         if st.since < settle:  # the entry's transient: not the tyre's curve
             return self.target(st)
         if not st.started:  # the first sample after it seeds the averages
@@ -156,6 +182,8 @@ class PeakSeeker:
             # the road's torque jumped (a new surface): not the slip's doing, so not the
             # curve's slope; measure afresh once the law has settled on it
             st.started, st.since = False, 0.0
+            if c.jump_restart and not self.relay:  # a relay law's road torque jumps with its own cycle
+                st.jump_n, st.jump_ref, st.jump_dir = 1, st.m_f, 1.0 if road > st.m_f else -1.0
             return self.target(st)
         window = c.window_ms / 1000.0
         a = min(dt / window, 1.0)

@@ -40,7 +40,7 @@ from abs_node.config import CONTROL_LAWS
 
 COLUMNS = (
     "member", "scenario", "law", "seed", "ok", "efficiency", "efficiency_full", "stopped", "stopping_distance_m",
-    "slip_rms_error", "lock_events", "lock_events_active", "duty_saturated_share", "duty_saturated_max", "duty_tv_per_s",
+    "slip_rms_error", "lock_events", "lock_events_active", "lock_events_failsafe", "duty_saturated_share", "duty_saturated_max", "duty_tv_per_s",
     "pressure_tv_bar_per_s", "estimate_max_error_mps", "estimate_exit_error_mps", "estimate_exit_relative_error",
     "exit_speed_mps", "fault", "fault_time_s", "degraded_episodes", "kv_dt", "b3_hat", "ga_hat_nm_per_ms", "beta_lo", "beta_hi",
     "cycles", "wall_s", "worker_pid", "error",
@@ -170,6 +170,7 @@ def run_cell(cell: dict[str, Any], scenario: dict[str, Any], controller: dict[st
             exit_speed_mps=(m.get("speed_estimate") or {}).get("exit_speed_mps"),
             duty_saturated_max=float(np.max(sats)) if sats else None,
             lock_events_active=sum(int(w.get("lock_events_active") or 0) for w in m.get("wheels", {}).values()),
+            lock_events_failsafe=sum(int(w.get("lock_events_failsafe") or 0) for w in m.get("wheels", {}).values()),
             degraded_episodes=(m.get("degraded") or {}).get("episodes", 0),
             fault=(m.get("fault") or {}).get("code"),
             fault_time_s=(m.get("fault") or {}).get("time_s"),
@@ -289,8 +290,14 @@ def _run_todo(client, spec, out, todo, jsonl, done, res, progress) -> None:  # n
     tty = progress is not None and getattr(progress, "isatty", lambda: False)()
     step = max(1, len(todo) // 20)
     t0 = time.perf_counter()
+    # each member's constants are written as soon as its commissioning finishes, so a
+    # campaign stopped halfway keeps them (a resumed one reads them back)
+    commissioning = {fut.key: member for member, fut in constants.items() if not isinstance(fut, dict)}
     with open(jsonl, "a", encoding="utf-8") as fh:
-        for fut in as_completed(futures):
+        for fut in as_completed(futures + [constants[m] for m in commissioning.values()]):
+            if fut.key in commissioning:
+                _write_constants(const_dir / f"{commissioning[fut.key]}.yaml", fut.result())
+                continue
             row = fut.result()
             fh.write(json.dumps(row) + "\n")
             fh.flush()
@@ -306,11 +313,14 @@ def _run_todo(client, spec, out, todo, jsonl, done, res, progress) -> None:  # n
                 elif res.ran == len(todo) or res.ran % step == 0:  # a file or a pipe: a line every 5 %
                     progress.write(line.rstrip() + "\n")
                 progress.flush()
-    for member, ctl in constants.items():
-        if not isinstance(ctl, dict):
-            (const_dir / f"{member}.yaml").write_text(yaml.safe_dump(ctl.result(), sort_keys=False), encoding="utf-8")
     if progress is not None and tty:
         progress.write("\n")
+
+
+def _write_constants(path: Path, constants: dict[str, Any]) -> None:
+    tmp = path.with_suffix(".yaml.tmp")
+    tmp.write_text(yaml.safe_dump(constants, sort_keys=False), encoding="utf-8")
+    tmp.replace(path)  # whole or absent: a stop mid-write leaves no half file to resume from
 
 
 def _run_with_constants(cell: dict[str, Any], scenario: dict[str, Any], controller: dict[str, Any], constants: dict[str, Any]) -> dict[str, Any]:

@@ -16,11 +16,17 @@ afterwards (``abs_testcell.verdict``).
 
 Lock-step time: the frames are stamped with simulation time from the fixed
 epoch ``LOCKSTEP_EPOCH_S`` (2000-01-01 00:00:00 UTC), taken from the SIM_TIME
-frame that closes each cycle: the plant's frames of cycle k get
-epoch + t_k + i * 10 us in arrival order, what follows (the controller's
-answer) continues the count until the next cycle's first plant frame. Logs stay
-byte-reproducible and every tool (log2asc, asammdf, CANoe) shows a sane date.
-In real time the receive timestamps are kept.
+frame that closes each cycle: the plant's frames of cycle k (a bus error frame
+first) get epoch + t_k + i * 10 us in arrival order; the controller's answer
+follows, continuing the count, in the controller's send order (its messages in
+DBC order, VALVE_CMD and its authenticator last). Loopback delivery is per CPU,
+so under load a controller frame can reach the recorder after one the
+controller sent later, or after the next cycle's first plant frames (both seen
+in CI): the answer is held until the next SIM_TIME and put in that order, so
+logs stay byte-reproducible; and an answer can reach the recorder before the SIM_TIME it
+answers (also seen in CI): one answer is written per SIM_TIME, a second waits for the
+next. Every tool (log2asc, asammdf, CANoe) shows a sane
+date. In real time the receive timestamps are kept, in arrival order.
 """
 
 from __future__ import annotations
@@ -129,14 +135,17 @@ class Recorder(can.Listener):
         self.lockstep = lockstep
         self.writer = open_writer(self.path, LOCKSTEP_EPOCH_S if lockstep else None)
         self.contract = contract
-        self.plant_ids = {m.frame_id for m in contract.sent_by("PLANT")}
         self.sim = contract.message("SIM_TIME")
         self.truth = contract.message("PLANT_TRUTH")
         self.pstate = contract.message("PLANT_STATE")
         self.status = contract.message("ABS_STATUS")
         self.states = self.status.signals["State"].choices
-        self.buf: list[can.Message] = []
-        self.buffering = False
+        # the controller's send order within a cycle's answer: its messages in DBC order,
+        # the command (and its authenticator) last, as AbsNode._frames builds it
+        abs_msgs = contract.sent_by("ABS")
+        self.answer_rank = {m.frame_id: (m.name.startswith("VALVE_CMD"), i) for i, m in enumerate(abs_msgs)}
+        self.buf: list[can.Message] = []  # the plant's frames since the last SIM_TIME
+        self.answer: list[can.Message] = []  # the controller's frames since the last SIM_TIME
         self.cur_t = LOCKSTEP_EPOCH_S
         self.idx = 0
         self.progress = Progress()
@@ -180,21 +189,44 @@ class Recorder(can.Listener):
             return
         if msg.arbitration_id == self.sim.frame_id and len(msg.data) == self.sim.dlc and not msg.is_error_frame:
             t_k = LOCKSTEP_EPOCH_S + int(self.sim.cantools_message.decode(msg.data, decode_choices=False)["SimTimeUs"]) / 1e6
+            self._write_answer(first_only=True)
             for i, m in enumerate(self.buf):
                 self._write(m, t_k + i * STEP)
             self._write(msg, t_k + len(self.buf) * STEP)
             self.cur_t, self.idx = t_k, len(self.buf) + 1
-            self.buf, self.buffering = [], False
-        elif msg.arbitration_id in self.plant_ids or self.buffering:
-            self.buffering = True
-            self.buf.append(msg)
+            self.buf = []
+        elif msg.arbitration_id in self.answer_rank and not msg.is_error_frame:
+            self.answer.append(msg)
         else:
-            self._write(msg, self.cur_t + self.idx * STEP)
-            self.idx += 1
+            self.buf.append(msg)
+
+    def _write_answer(self, first_only: bool = False) -> None:
+        """The controller's frames since the last SIM_TIME, after that cycle's: in its send
+        order, each answer on its own (a message repeated starts the next one: the goodbye
+        after the last cycle's answer). ``first_only`` (at a SIM_TIME): the controller
+        answers a cycle once, so a second answer already there is the next cycle's, which
+        overtook that cycle's SIM_TIME on its way here (seen in CI); it waits for it."""
+        groups: list[list[can.Message]] = []
+        seen: set[int] = set()
+        for m in self.answer:
+            if not groups or m.arbitration_id in seen:
+                groups.append([])
+                seen = set()
+            groups[-1].append(m)
+            seen.add(m.arbitration_id)
+        rank = self.answer_rank
+        keep = groups[1:] if first_only else []
+        for g in groups[: 1 if first_only else len(groups)]:
+            for m in sorted(g, key=lambda m: rank[m.arbitration_id]):
+                self._write(m, self.cur_t + self.idx * STEP)
+                self.idx += 1
+        self.answer = [m for g in keep for m in g]
 
     def stop(self) -> None:
         if self.closed:
             return
+        if self.lockstep:
+            self._write_answer()
         for i, m in enumerate(self.buf):
             self._write(m, self.cur_t + (self.idx + i) * STEP)
         self.buf = []

@@ -13,7 +13,11 @@ Definitions (see the README's "Metrics"):
   over the braking;
 - a wheel lock: the wheel below 5 % of the vehicle speed for over 20 ms, with
   the vehicle above ``lock_min_speed`` (the ABS hands over to base braking
-  below its minimum speed, where every wheel locks by design);
+  below its minimum speed, where every wheel locks by design); under control
+  (``lock_events_active``) if it began while ABS controlled the wheel, unless
+  the supervisor held the valves passive (DEGRADED, FAULT) within the 50 ms
+  before it began: that one is the fail-safe reaction's
+  (``lock_events_failsafe``);
 - speed estimate error: ABS_STATUS.VehSpeedEst against the true speed, above
   2 m/s during braking;
 - sensor-to-command latency: each VALVE_CMD against the WHEEL_SPEEDS frame
@@ -38,6 +42,7 @@ from abs_common.logs import LogData
 WHEELS = ("front", "rear")  # the test cell's channels (a car's four come from its DBC)
 SUFFIX = ("_F", "_R")
 LOCK_MIN_SPEED = 2.0
+LOCK_RUNUP_S = 0.05  # a wheel at its peak slip locks within this long under the pedal's pressure
 EST_MIN_SPEED = 2.0
 
 
@@ -202,6 +207,13 @@ def compute(data: LogData, contract: Contract | None = None) -> dict[str, Any]:
     return out
 
 
+def _failsafe_states(contract: Any) -> list[int]:
+    """ABS_STATUS.State values in which the supervisor holds the valves passive after
+    control had begun (DEGRADED, FAULT)."""
+    ch = contract.choices("ABS_STATUS", "State")
+    return [ch[n] for n in ("DEGRADED", "FAULT") if n in ch]
+
+
 def _duty(cmd: Any, sfx: str) -> np.ndarray:
     """The signed valve duty of a VALVE_CMD series (+ apply, - release), 0..1: the car's
     Duty_* or the test cell's ApplyDuty_* - ReleaseDuty_*."""
@@ -234,7 +246,14 @@ def _wheel_metrics(data: LogData, t: np.ndarray, v: np.ndarray, k0: int, k1: int
         w["lock_events"] = len(events)
         if status is not None and len(status):  # locks that began while ABS controlled this wheel
             on = _hold(status.t, status.get("Active" + sfx), tt) > 0.5
-            w["lock_events_active"] = sum(1 for r in events if on[r[0]] or (r[0] > 0 and on[r[0] - 1]))
+            began = [r for r in events if on[r[0]] or (r[0] > 0 and on[r[0] - 1])]
+            # a lock whose run-up saw the supervisor's passive valves (DEGRADED, FAULT: the
+            # pedal's whole pressure) is the fail-safe reaction's, not the law's, even where
+            # control has resumed by the time the wheel is down
+            passive = _hold(status.t, np.isin(status.get("State"), _failsafe_states(contract)).astype(float), tt) > 0.5
+            failsafe = [r for r in began if np.any(passive[(tt >= tt[r[0]] - LOCK_RUNUP_S) & (tt <= tt[r[0]])])]
+            w["lock_events_active"] = len(began) - len(failsafe)
+            w["lock_events_failsafe"] = len(failsafe)
         first_lock = [r for r in _runs((slip < -0.95) & in_brake) if tt[r[1] - 1] - tt[r[0]] >= 0.02]
         w["time_to_first_lock_s"] = _num(tt[first_lock[0][0]] - t_p) if first_lock else None
         # control quality

@@ -10,7 +10,11 @@ For each member and scenario (means over the seeds) of the law under test:
   and at least the best baseline's in that cell;
 - everywhere: the duty saturated in at most 10 % of the cycles after the first 0.3 s of
   control (the worst wheel of the worst seed), no wheel lock above 2 m/s that began under
-  control, no fault latched.
+  control (not one after the supervisor's passive valves: report.py), no fault latched.
+
+A lock under control on a mu drop carries the wheel's speed loss while the plant's valve
+takes the excess torque away (``drop_loss``): at 1 or more a wheel at the old peak is
+down before the release can act.
 
 Prints the failing cells (all cells with --all) and a JSON summary on its last line.
 Exits 1 if the campaign is incomplete (a run missing or errored): the figures would be
@@ -32,6 +36,7 @@ import yaml
 from abs_common import config as cfgmod
 from abs_testcell.campaign import load_spec
 from plant_node.config import (
+    PedalConfig,
     PlantConfig,
     SurfaceSpec,
     default_plant_path,
@@ -58,6 +63,48 @@ def plant(member: str) -> PlantConfig:
     return cfgmod.build(PlantConfig, cfgmod.deep_merge(base, plant_preset(member)), member)
 
 
+DETECT_S = 0.005  # one control period: the law sees the slip run away a period after the drop
+
+
+def drop_loss(p: PlantConfig, sc: dict[str, Any]) -> float | None:
+    """On a scenario whose mu drops mid-stop: the worst wheel's speed loss, as a share of
+    its speed at the drop, while the plant's valve (its own release law, the fastest any
+    law can ask for) takes the excess torque away, after the solenoid's lag and a control
+    period: the excess dT of the torque reached (the old peak's; for the rate model, at
+    most what its full apply reached by then) over the new surface's peak decelerates the
+    wheel by about
+    dT (lag + period) / J + dT t_release / (2 J). At 1 or more a wheel held at the old
+    peak is down before the release can act (one held below it at the drop, as a relay
+    law's often is, may be saved). None where no mu drops."""
+    changes = sc.get("surface_changes", [])
+    if not changes:
+        return None
+    first = [surface(sc["surfaces"][k]).peak[1] for k in ("front", "rear")]
+    after = [surface(changes[0].get(k, sc["surfaces"][k])).peak[1] for k in ("front", "rear")]
+    if all(b >= a for a, b in zip(first, after)):
+        return None
+    wheels = (p.front, p.rear)
+    h = p.hydraulics
+    lag = (h.lag_ms if h.lag_ms is not None else 1000.0 / (2.0 * np.pi * h.valve_bandwidth_hz)) / 1000.0
+    t_on = changes[0]["at_s"] - (sc.get("pedal") or {}).get("apply_at_s", PedalConfig().apply_at_s)
+    v = sc["initial_speed_mps"] - sum(mu * w.normal_load_n for mu, w in zip(first, wheels)) / p.mass_kg * max(t_on, 0.0)
+    if v <= 0.0:  # the drop comes after the stop would have ended
+        return None
+    worst = 0.0
+    for a, b, w in zip(first, after, wheels):
+        t_a, t_b = a * w.normal_load_n * w.radius_m, b * w.normal_load_n * w.radius_m
+        if h.model == "rate":
+            t_a = min(t_a, h.apply_rate_nm_per_ms * 1000.0 * t_on)
+            t_rel = max(t_a - t_b, 0.0) / (h.release_rate_nm_per_ms * 1000.0)
+        else:  # orifice flow out of the caliper: dP/dt = -c sqrt(P)
+            g = w.brake_gain_nm_per_bar
+            t_rel = 2.0 * (np.sqrt(t_a / g) - np.sqrt(min(t_b, t_a) / g)) / h.release_coeff
+        dT = max(t_a - t_b, 0.0)
+        loss = dT * (lag + DETECT_S) / w.inertia_kgm2 + dT * t_rel / (2.0 * w.inertia_kgm2)
+        worst = max(worst, loss / (v / w.radius_m))
+    return worst
+
+
 def mean(xs: list[Any]) -> float:
     return float(np.mean([x if x is not None else 0.0 for x in xs]))
 
@@ -79,6 +126,11 @@ def main() -> int:
                if len([r for r in cells[(m, s, law)] if r.get("ok")]) < len(spec.seeds)]
     if missing:
         print(f"error: the campaign is incomplete: {len(missing)} cells lack runs (first: {missing[0]})", file=sys.stderr)
+        return 1
+    lost = [m for m in spec.members if not (out / "constants" / f"{m}.yaml").exists()]
+    if lost:
+        print(f"error: {out / 'constants'}: no constants for {len(lost)} members (first: {lost[0]}); "
+              "a campaign writes each when that member's commissioning finishes, so one stopped before it has none", file=sys.stderr)
         return 1
     failing, n_goal = [], 0
     print(f"{'member':15s} {'scenario':14s} {'reach s':>8} {a.law:>7} {'best baseline':>22} {'sat max':>8} {'locks':>6} faults")
@@ -105,8 +157,9 @@ def main() -> int:
                 why.append("below the best baseline")
             if sat > 0.10:
                 why.append("saturated > 10 %")
+            loss = drop_loss(p, sc)
             if locks:
-                why.append("lock under control")
+                why.append("lock under control" + (f" (mu drop: speed loss before the release acts {loss:.2f} of the wheel's speed)" if loss is not None else ""))
             if faults:
                 why.append("fault")
             if why:

@@ -26,6 +26,7 @@ controller:
     lag_ms: 4.0
   measurement_delay: 0.5     # periods; commissioning adds the valves' dead time
   slip_filter: 0.5          # low-pass factor per period; commissioning sets it from the sensor noise
+  slip_filter_speed_mps: null  # the speed slip_filter was sized at (commissioning: its drum's); above it the factor falls as 1/speed
   wheel_edges_per_rev: 96
   smc_gain: 25.0
   boundary_layer: 0.05

@@ -24,7 +24,7 @@ from abs_testcell.inproc import run_inproc
 PAPER = {  # the paper's controller: Eq. 10b as written, no prefilter ramp, no delay or filter
     "controller": {"kv_dt": 1.25, "b3_hat": 1.4, "ga_hat_nm_per_ms": 20.0, "beta_range": [0.2, 1.2],
                    "actuator": {"model": "integrator"}, "measurement_delay": 0.0, "slip_filter": 1.0,
-                   "hold_stale": False, "wheel_edges_per_rev": 0},
+                   "hold_stale": False, "wheel_edges_per_rev": 0, "rebuild_share": 0.0},
     "estimator": {"source": "drum"},
 }
 DESIGN = {"estimator": {"source": "drum"}}

@@ -6,7 +6,7 @@ import argparse
 import sys
 
 from abs_common.cli import output_dir, subcommand
-from abs_common.errors import UserError
+from abs_common.errors import UserError, sigterm_as_interrupt
 
 from ..campaign import load_spec, run_campaign
 
@@ -30,6 +30,8 @@ def _do(args: argparse.Namespace) -> int:
     out = output_dir(args.out)
     print(f"abs-testcell campaign {path.name}: {len(spec.members)} members x {len(spec.scenarios)} scenarios x "
           f"{len(spec.laws)} laws x {len(spec.seeds)} seeds -> {out}", file=sys.stderr)
+    # SIGTERM stops it like Ctrl-C: the local cluster is closed, what finished is kept (143)
+    sigterm_as_interrupt()
     res = run_campaign(spec, out, scheduler=args.scheduler, workers=args.workers, progress=sys.stderr, plots=not args.no_plot)
     errors = [r for r in res.rows if r.get("error")]
     print(f"{res.ran} runs in {res.wall_s:.0f} s ({res.ran / res.wall_s if res.wall_s > 0 and res.ran else 0:.2f} runs/s"

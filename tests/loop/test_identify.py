@@ -90,6 +90,8 @@ def test_a_slow_valve_gets_a_slip_filter_and_a_gain_for_it(tmp_path):
     frag = fragment(found, cfg)
     a = frag["controller"]["slip_filter"]
     assert 0.02 < a < 0.15  # 0.3 N m/ms: the noise's torque demand must stay within the valve's step
+    # sized at the drum's speed there (40 mph); above it the controller filters harder
+    assert frag["controller"]["slip_filter_speed_mps"] == pytest.approx(17.88, abs=0.1)
     built = cfgmod.build(type(cfg), cfgmod.deep_merge(cfgmod.to_dict(cfg), frag), "fragment")
     assert 0.002 < resolve_kv_dt(built) < 0.05  # the design's gain for that filtered loop
 

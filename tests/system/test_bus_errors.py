@@ -369,10 +369,16 @@ def test_enobufs_and_link_down_on_vcan(tmp_path, vcan, contract):
                 ("VEHICLE_MOTION", {"AccelQual": 0, "DrumQual": 0, "AccelX": 0.002 * (k % 3), "DrumSpeed": 0.0}),
                 ("WHEEL_SPEEDS", {"WheelQual_F": 0, "WheelQual_R": 0, "WheelSpeed_F": 0.0, "WheelSpeed_R": 0.0}),
             ):
-                try:
-                    feeder_bus.send(enc.encode(name, sig))
-                except can.CanError:
-                    pass  # the link is down
+                msg = enc.encode(name, sig)
+                # a refused send (ENOBUFS while the qdisc is swapped, ENETDOWN while the
+                # link is down) is retried with the same frame: a dropped one would be a
+                # counter jump, an E2E fault that would hide the TX_FAILURE this test waits for
+                while not stop.is_set():
+                    try:
+                        feeder_bus.send(msg)
+                        break
+                    except can.CanError:
+                        time.sleep(0.002)
             k += 1
             time.sleep(PERIOD)
 
@@ -386,6 +392,10 @@ def test_enobufs_and_link_down_on_vcan(tmp_path, vcan, contract):
         _watch(bus, "READY", is_state("READY"), 60, contract)
         _sh(f"tc qdisc add dev {vcan} root handle 1: prio")
         _sh(f"tc qdisc add dev {vcan} parent 1:1 handle 10: plug limit 4")
+        # every other frame gets a real queue: vcan's tx_queue_len is 0, and a band's
+        # default fifo would refuse frames that only this test's plug should
+        _sh(f"tc qdisc add dev {vcan} parent 1:2 handle 20: pfifo limit 1000")
+        _sh(f"tc qdisc add dev {vcan} parent 1:3 handle 30: pfifo limit 1000")
         _sh(f"tc filter add dev {vcan} parent 1: prio 1 basic match 'canid(sff 0x0A0)' flowid 1:1")
         m, _ = _watch(bus, "TX_FAILURE", lambda m: m.arbitration_id == st_id and dec(m)["FaultCode"] == "TX_FAILURE", 20, contract)
         n = sum(1 for _ in range(400) if (x := bus.recv(timeout=1)) is not None and x.arbitration_id == st_id)

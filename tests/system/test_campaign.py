@@ -109,3 +109,45 @@ def test_campaign_on_a_local_cluster_by_default(tmp_path):
     (row,) = list(csv.DictReader(open(out / "results.csv")))
     assert row["ok"] == "True" and float(row["efficiency"]) > 0.95, row
     assert int(row["worker_pid"]) > 0 and "local" in p.stderr.lower(), p.stderr[-1000:]  # a worker process ran it
+
+
+def test_a_stopped_campaign_keeps_the_constants_it_commissioned(tmp_path):
+    """Each member's constants are written when its commissioning finishes, not when the
+    campaign does: a campaign stopped (SIGTERM, as a service manager or a batch system
+    stops it; Ctrl-C takes the same path, but a CI job may start its children with SIGINT
+    ignored: seen, the campaign ran to its end) after commissioning, before its runs are
+    all done, keeps them, and the same command resumes with them (no commissioning again)."""
+    import signal
+
+    import yaml
+
+    spec = tmp_path / "stop.yaml"
+    spec.write_text(SPEC.replace("members: [drum, rate_10]", "members: [rate_10]").replace("laws: [robust, bang_bang]", "laws: [robust]")
+                    .replace("seeds: [1]", "seeds: [1, 2, 3, 4, 5, 6, 7, 8]"))
+    out = tmp_path / "stopped"
+    const = out / "constants" / "rate_10.yaml"
+    args = [sys.executable, "-m", "abs_testcell.cli", "campaign", str(spec), "--out", str(out), "--workers", "1", "--no-plot"]
+    p = subprocess.Popen(args, cwd=ROOT, stdout=subprocess.DEVNULL, stderr=subprocess.PIPE, text=True)
+    try:
+        end = time.monotonic() + 300
+        while not const.exists() and p.poll() is None and time.monotonic() < end:
+            time.sleep(0.05)
+        jsonl = out / "results.jsonl"
+        ran = len(jsonl.read_text().splitlines()) if jsonl.exists() else 0
+        assert const.exists(), "no constants written while the campaign ran"
+        assert ran < 8, f"the constants came only after all {ran} runs"
+        p.send_signal(signal.SIGTERM)
+        _, err = p.communicate(timeout=120)
+    finally:
+        if p.poll() is None:
+            p.kill()
+    assert p.returncode == 143 and "error: terminated (SIGTERM)" in err and "Traceback" not in err, err[-2000:]
+    assert len(jsonl.read_text().splitlines()) < 8  # stopped before its end
+    found = yaml.safe_load(const.read_text())["controller"]
+    assert abs(found["b3_hat"] - 1.4) < 0.2
+    mtime = const.stat().st_mtime_ns
+    q = run_py(args[1:], timeout=600)
+    assert q.returncode == 0, q.stderr[-2000:]
+    assert const.stat().st_mtime_ns == mtime  # read back, not commissioned again
+    rows = list(csv.DictReader(open(out / "results.csv")))
+    assert len(rows) == 8 and {float(r["b3_hat"]) for r in rows} == {found["b3_hat"]}, rows

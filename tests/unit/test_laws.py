@@ -131,3 +131,72 @@ def test_sliding_mode_chatters_linear_law_does_not():
     flips = np.sum(np.abs(np.diff(signs[100:])) > 0)
     assert flips > 30  # keeps switching around the surface
     assert abs(e_r[-1]) < 1e-9  # the robust law settles
+
+
+def _rebuild_run(share=0.5, v0=15.0, ga=23.0, tb_max=1400.0, jump_at=0.6, start=-0.1, law_name="robust", seconds=1.2):
+    """The robust law on one wheel (b3 0.7, load x radius 2000 N m, integrator valve of
+    ``ga`` N m/ms) whose road jumps from wet (mu 0.1) to dry (mu 0.6) at ``jump_at``, the
+    wheel integrated at 0.5 ms; rows (t, slip, duty, rebuilding)."""
+    from abs_node.control import SlipLaw
+    from plant_node.tyre import peak_surface
+
+    ctl = SlipLaw.from_params(law=law_name, b3_hat=0.7, ga_hat_nm_per_ms=ga, kv=0.2 / DT, smc_gain=25.0, boundary_layer=0.05,
+                              model="integrator", lag_ms=4.0, dt=DT, measurement_delay=0.0, edges_per_rev=0, rebuild_share=share)
+    wet, dry = peak_surface(0.1, 0.1), peak_surface(0.1, 0.6)
+    nr, b3, r, target = 2000.0, 0.7, 0.3, -0.1
+    v, lam = v0, start
+    x1 = v / r
+    omega, tb = x1 * (1 + lam), nr * float(wet.mu(abs(lam)))
+    st = WheelControlState()
+    ctl.start(st, 0, lam, x1, tb)
+    rows = []
+    for k in range(int(seconds / DT)):
+        surf = dry if k * DT >= jump_at else wet
+        u = ctl.step(st, lam, target, x1, tb_max, DT, 0.0, None, v)
+        tb = min(max(tb + ga * 1000.0 * DT * u, 0.0), tb_max)
+        for _ in range(10):
+            omega += b3 * (nr * float(surf.mu(abs(lam))) - tb) * DT / 10
+            v -= 0.5 * DT / 10
+            x1 = v / r
+            lam = min((omega - x1) / x1, 0.0)
+        rows.append((k * DT, lam, u, st.rebuilding))
+    return np.array(rows, dtype=float)
+
+
+def test_rebuild_applies_in_full_after_a_settled_slip_falls_far_below_its_target():
+    a = _rebuild_run()
+    on = a[:, 3] > 0.5
+    assert 3 <= on.sum() <= 20  # a few periods right after the jump, none before it
+    assert np.all(a[on, 0] >= 0.6) and np.all(a[on, 2] == 1.0)
+    after = a[a[:, 0] >= 0.6]
+    assert after[:, 1].min() > -0.3  # no overshoot into the falling side
+    assert np.abs(after[after[:, 0] >= 0.8, 1] + 0.1).max() < 0.01  # back on the target
+
+
+@pytest.mark.parametrize("case", ["off", "no settled target", "low speed", "slow valve", "sliding mode"])
+def test_rebuild_stays_out_where_it_would_be_a_relay_or_a_guess(case):
+    kw = {"off": dict(share=0.0), "no settled target": dict(jump_at=99.0, start=-0.005),
+          "low speed": dict(v0=4.0, seconds=0.9), "slow valve": dict(ga=1.0),  # 1400 N m at 1 N m/ms: 1.4 s
+          "sliding mode": dict(law_name="smc")}[case]
+    a = _rebuild_run(**kw)
+    assert not np.any(a[:, 3] > 0.5)
+
+
+def _rebuild_after(slips, settle_s=0.15):
+    """Whether the robust law is rebuilding after ``slips`` (given samples at 5 ms) that
+    follow ``settle_s`` of slip on its target (-0.1), at 15 m/s on a 23 N m/ms valve."""
+    from abs_node.control import SlipLaw
+
+    ctl = SlipLaw.from_params(law="robust", b3_hat=0.7, ga_hat_nm_per_ms=23.0, kv=0.2 / DT, smc_gain=25.0, boundary_layer=0.05,
+                              model="integrator", lag_ms=4.0, dt=DT, measurement_delay=0.0, edges_per_rev=0, rebuild_share=0.5)
+    st = WheelControlState()
+    ctl.start(st, 0, -0.1, 50.0, 500.0)
+    for lam in [-0.1] * int(settle_s / DT) + list(slips):
+        ctl.step(st, lam, -0.1, 50.0, 1400.0, DT, 0.0, None, 15.0)
+    return st.rebuilding
+
+
+def test_rebuild_only_after_a_fall_from_the_target_not_after_a_swing_past_it():
+    assert _rebuild_after([-0.07, -0.04, -0.03])  # a fall from the settled target: a grippier road
+    assert not _rebuild_after([-0.2, -0.2, -0.03])  # a swing to twice the target, then back: a sharp peak
+    assert not _rebuild_after([-0.03], settle_s=0.05)  # not settled long enough

@@ -19,11 +19,11 @@ FZ_R = 3000.0 * 0.3  # wheel load times radius, N m
 
 
 def drive(surface, start: float, seconds: float, duty: float = 0.0, noise: float = 0.0, jump_at: float | None = None,
-          after=None, seed: int = 1):
+          after=None, seed: int = 1, relay: bool = False, spike_at: float | None = None):
     """Slip magnitude follows the seeker's target with a 15 ms lag; returns the target centres."""
     rng = np.random.default_rng(seed)
     cfg = PeakSeekConfig(enabled=True)
-    seeker, st = PeakSeeker(cfg, B3), SeekState()
+    seeker, st = PeakSeeker(cfg, B3, relay=relay), SeekState()
     x1, lam = 60.0, start
     seeker.start(st, start, x1 * (1 - lam))
     target = start
@@ -38,7 +38,9 @@ def drive(surface, start: float, seconds: float, duty: float = 0.0, noise: float
         road = FZ_R * float(surf.mu(lam))
         tb = road - (1.0 / B3) * (omega - omega_prev) / DT  # the brake torque that makes this motion
         omega_prev = omega
-        target = seeker.step(st, 1 - omega / x1, tb, omega, DT, duty)
+        if spike_at is not None and abs(t - spike_at) < DT / 2:
+            tb += 1.5 * road  # one sample's pressure reading far off (a noisy sensor)
+        target = seeker.step(st, 1 - omega / x1, tb, omega, DT, duty(k) if callable(duty) else duty)
         centres.append(st.lam_c)
     return np.array(centres)
 
@@ -65,6 +67,19 @@ def test_comes_down_from_beyond_the_peak():
 
 def test_holds_while_the_valve_saturates():
     c = drive(peak_surface(0.25, 0.8), 0.1, 2.0, duty=1.0)
+    assert np.all(c == pytest.approx(0.1))
+
+
+def test_a_duty_chattering_between_its_limits_is_no_valve_at_its_limit():
+    """A noisy speed reading can throw the duty from full apply to full release and back
+    (seen on a 1 N m/ms valve: 10 % of the cycles at a limit, the target held at 0.1 on a
+    0.25 peak, 0.899 -> 0.991 with this rule); the valve follows the mean of such a duty,
+    so the seeker still climbs. Held at one limit, it holds (above)."""
+    surf = peak_surface(0.25, 0.8)
+    c = drive(surf, 0.1, 2.0, duty=lambda k: 1.0 if k % 2 else -1.0)
+    assert float(surf.mu(c[-1])) > 0.98 * 0.8
+    # a relay law's duty is at its limits by design, thrown or held: the target holds
+    c = drive(surf, 0.1, 2.0, duty=lambda k: 1.0 if k % 2 else -1.0, relay=True)
     assert np.all(c == pytest.approx(0.1))
 
 
@@ -160,3 +175,24 @@ def test_a_relay_laws_full_release_is_its_design():
     laws = {name: make_law(load_abs(None, {"controller": {"law": name}}, "test"))[0].relay
             for name in ("robust", "smc", "smc_boundary_layer", "bang_bang", "rule_based")}
     assert laws == {"robust": False, "smc": True, "smc_boundary_layer": False, "bang_bang": True, "rule_based": True}
+
+
+def test_a_new_surface_starts_the_target_afresh():
+    # seen in the family campaign: the target found on a wet drum (0.15-0.19) kept onto a dry
+    # one whose peak is at 0.1, the slip past that peak (window efficiency 0.949 -> 0.989)
+    c = drive(peak_surface(0.25, 0.3), 0.1, 2.2, jump_at=1.5, after=peak_surface(0.1, 0.8))
+    assert c[int(1.49 / DT)] > 0.18  # it had climbed towards the old peak
+    assert c[int(1.55 / DT)] == pytest.approx(0.1)  # confirmed within a few samples: the configured target
+    assert np.all(np.abs(c[int(1.55 / DT):] - 0.1) < 0.03)
+
+    # not under a relay law: its own apply and release phases make the road's torque jump
+    # (seen: rule-based ABS 0.800 -> 0.788 over the family with the restart)
+    c = drive(peak_surface(0.25, 0.3), 0.1, 2.2, jump_at=1.5, after=peak_surface(0.1, 0.8), relay=True)
+    assert c[int(1.55 / DT)] > 0.15
+
+
+def test_one_samples_jump_is_no_new_surface():
+    # a road torque beyond the mean for one sample only is a noisy reading: the target found
+    # stays (seen: sensor_noisy on the 0.25 peak, a restart on every such sample, 0.981 -> 0.953)
+    c = drive(peak_surface(0.25, 0.3), 0.1, 2.0, spike_at=1.5)
+    assert c[int(1.49 / DT)] > 0.18 and c[int(1.6 / DT)] > 0.18

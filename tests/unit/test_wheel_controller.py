@@ -121,3 +121,22 @@ def test_bang_bang_applies_holds_and_releases_around_its_deadband():
     assert u(-0.1 + 1.5 * band) == 1.0  # too little slip: apply
     assert u(-0.1 + 0.5 * band) == 0.0 and u(-0.1 - 0.5 * band) == 0.0  # inside the band: hold
     assert u(-0.1 - 1.5 * band) == -1.0 and st.u == -1.0  # too much slip: release
+
+
+def test_the_slip_filter_strengthens_above_the_speed_it_was_sized_at():
+    """controller.slip_filter_speed_mps: a toothed wheel's speed noise grows with the speed,
+    so above that speed the filter's factor falls as that speed over the vehicle's (seen: a
+    1 N m/ms valve's duty at a limit in 12 % of the cycles at 26 m/s, 9.5 % so)."""
+    def first_filtered_step(v_mps, **ctl):
+        w = wheel(controller={"law": "robust", "slip_filter": 0.4, **ctl})
+        r = 0.30
+        m = lambda lam: Measurements(fresh=True, complete=True, omega=(v_mps / r * (1 + lam), v_mps / r), rim=(v_mps * (1 + lam), v_mps),  # noqa: E731
+                                     accel_mps2=-5.0, pedal=True, pressure_bar=(60.0, 60.0), master_bar=60.0)
+        w.update(m(-0.12), v_mps, True)  # control starts at slip -0.12
+        assert w.active
+        lam, _ = w.update(m(-0.02), v_mps, True)  # the reading jumps by 0.1
+        return lam + 0.12  # the filtered slip's move
+
+    assert first_filtered_step(15.0) == pytest.approx(0.04)  # 0.4 of the jump
+    assert first_filtered_step(15.0, slip_filter_speed_mps=20.0) == pytest.approx(0.04)  # below it: unchanged
+    assert first_filtered_step(30.0, slip_filter_speed_mps=15.0) == pytest.approx(0.02)  # twice that speed: half
