@@ -50,6 +50,11 @@ def scenario_file(path: Path, description: str, surface: str, duration_s: float,
 
 
 def run_py(args: list[str], timeout: float = 120, env: dict | None = None, **kw) -> subprocess.CompletedProcess:
+    """Run ``python ARGS`` from the project root; ``timeout`` is the host's, three times
+    that in the software-emulated VM (a short CLI there was seen to take over 120 s to
+    start while a lock-step loop kept both of its CPUs busy)."""
+    if os.environ.get("ABS_EMULATED_GUEST"):
+        timeout *= 3
     e = dict(os.environ)
     e.update(env or {})
     return subprocess.run([sys.executable, *args], capture_output=True, text=True, timeout=timeout, env=e, cwd=ROOT, **kw)

@@ -8,7 +8,6 @@ import sys
 from abs_common.cli import output_dir, subcommand
 from abs_common.errors import UserError, sigterm_as_interrupt
 
-from ..campaign import load_spec, run_campaign
 
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
@@ -22,6 +21,8 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
 
 
 def _do(args: argparse.Namespace) -> int:
+    from ..campaign import load_spec, run_campaign  # Dask and the plant: only when a campaign runs
+
     if args.workers is not None and args.workers < 1:
         raise UserError(f"--workers {args.workers}: expected 1 or more")
     if args.workers and args.scheduler:

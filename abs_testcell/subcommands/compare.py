@@ -11,14 +11,11 @@ from abs_common.bus import add_bus_arguments, spec_from_args
 from abs_common.errors import UserError
 from abs_node.config import CONTROL_LAWS as LAWS
 
-from ..compare import DEFAULT_SCENARIOS, run_compare
-from ..runner import resolved_configs, run_scenario
-
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
     p = subcommand(sub, "compare", help="run every control law over a scenario set")
     p.add_argument("--out", required=True, help="output directory (compare.md, compare.json, compare.png, one run per directory)")
-    p.add_argument("--scenarios", nargs="+", default=list(DEFAULT_SCENARIOS), help="scenario names or files")
+    p.add_argument("--scenarios", nargs="+", help="scenario names or files (default: the comparison set of abs_testcell.compare)")
     p.add_argument("--laws", nargs="+", choices=LAWS, default=list(LAWS))
     p.add_argument("--bus", action="store_true", help="run each as two processes on the bus (default: in-process lock-step, same frames)")
     add_bus_arguments(p)
@@ -26,7 +23,11 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
 
 
 def _do(args: argparse.Namespace) -> int:
+    from ..compare import DEFAULT_SCENARIOS, run_compare  # the plant and the plots: only when it runs
+    from ..runner import resolved_configs, run_scenario
+
     spec = spec_from_args(args)
+    args.scenarios = args.scenarios or list(DEFAULT_SCENARIOS)
     output_dir(args.out)
     for sc in args.scenarios:
         resolved_configs(sc, None, None, None)  # every scenario valid before the first run

@@ -17,9 +17,6 @@ from abs_common.logs import guess_contract
 from abs_common.errors import UserError
 from plant_node.config import load_scenario
 
-from .. import report, verdict
-from ..runner import check_log
-
 
 def add_subparser(sub: argparse._SubParsersAction) -> None:
     p = subcommand(sub, "report", help="report.json, report.png and a table from a CAN log")
@@ -32,6 +29,9 @@ def add_subparser(sub: argparse._SubParsersAction) -> None:
 
 
 def _do(args: argparse.Namespace) -> int:
+    from .. import report, verdict  # the plots and the runner's checks: only when it runs
+    from ..runner import check_log
+
     if not args.period_ms > 0:
         raise UserError(f"--period-ms {args.period_ms}: expected a period > 0")
     if not Path(args.log).is_file():

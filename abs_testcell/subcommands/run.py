@@ -10,9 +10,6 @@ from abs_common.cli import add_realtime_arguments, output_dir, parse_cpu, realti
 from abs_common.errors import UserError
 from abs_node.config import LAWS
 
-from .. import report
-from ..recorder import check_format
-from ..runner import resolved_configs, run_scenario
 
 
 def _cpus(text: str) -> tuple[int, int | None]:
@@ -57,6 +54,10 @@ def _rt_args(args: argparse.Namespace) -> tuple[list[str], list[str]]:
 
 
 def _do(args: argparse.Namespace) -> int:
+    from .. import report  # the runner, the plant and the plots: only when it runs
+    from ..recorder import check_format
+    from ..runner import resolved_configs, run_scenario
+
     fmt = check_format(args.log_format)
     flags = realtime_flags_given(args)
     if flags and not args.realtime:

@@ -409,7 +409,12 @@ def test_watchdog_restarts_a_stopped_loop_and_the_plant_fails_safe(service):
     assert not rec.raw("VALVE_CMD", t_stop + 0.05, t_exec)
     truth = rec.between("PLANT_TRUTH", last_cmd, t_exec)
     failsafe = [t for t, d in truth if d["ValveFailsafe_F"] == 1 and d["ValveFailsafe_R"] == 1]
-    assert failsafe and failsafe[0] - last_cmd < 0.3, truth[:5]  # 3 periods, the plant's own lateness in the emulated guest
+    # after its 3 periods without a command, counted in the plant's own cycles (PLANT_TRUTH
+    # every 2 periods: passive by the third one after the last command, a fourth for the
+    # order of arrival), not in wall time: the emulated guest's plant has been seen 650 ms late
+    assert failsafe, truth[:5]
+    n_before = sum(1 for t, _ in truth if t < failsafe[0])
+    assert n_before <= 3, truth[:5]
     assert all(d["ValveFailsafe_F"] == 1 for t, d in truth if t > failsafe[0])
     # and control resumes: the new process commands the valves again, READY/ACTIVE on the bus
     t_back = wait_state(rec, ("READY", "ACTIVE"), t_up - 1.0, START_S)
@@ -419,7 +424,8 @@ def test_watchdog_restarts_a_stopped_loop_and_the_plant_fails_safe(service):
     fresh_after = int((STATE / "freshness").read_text())
     service["fresh"] = [(fresh_before, fresh_after)]
     note("### watchdog: SIGSTOP to the loop (t = 0)",
-         f"last VALVE_CMD of PID {pid}: {last_cmd - t_stop:+.2f} s; plant ValveFailsafe=1 (passive valves) from {failsafe[0] - t_stop:+.2f} s",
+         f"last VALVE_CMD of PID {pid}: {last_cmd - t_stop:+.2f} s; plant ValveFailsafe=1 (passive valves) from {failsafe[0] - t_stop:+.2f} s "
+         f"(PLANT_TRUTH number {n_before + 1} after that command)",
          f"{wd[1]}  at {t_wd - t_stop:+.2f} s",
          f"{killed[1]}  at {t_killed - t_stop:+.2f} s",
          f"{sched[1]}  at {t_sched - t_stop:+.2f} s",
