@@ -40,7 +40,7 @@ from abs_node.config import CONTROL_LAWS
 
 COLUMNS = (
     "member", "scenario", "law", "seed", "ok", "efficiency", "efficiency_full", "stopped", "stopping_distance_m",
-    "slip_rms_error", "lock_events", "lock_events_active", "lock_events_failsafe", "duty_saturated_share", "duty_saturated_max", "duty_tv_per_s",
+    "slip_rms_error", "lock_events", "lock_events_active", "lock_events_failsafe", "lock_speed_max_mps", "duty_saturated_share", "duty_saturated_max", "duty_tv_per_s",
     "pressure_tv_bar_per_s", "estimate_max_error_mps", "estimate_exit_error_mps", "estimate_exit_relative_error",
     "exit_speed_mps", "fault", "fault_time_s", "degraded_episodes", "kv_dt", "b3_hat", "ga_hat_nm_per_ms", "beta_lo", "beta_hi",
     "cycles", "wall_s", "worker_pid", "error",
@@ -171,6 +171,7 @@ def run_cell(cell: dict[str, Any], scenario: dict[str, Any], controller: dict[st
             duty_saturated_max=float(np.max(sats)) if sats else None,
             lock_events_active=sum(int(w.get("lock_events_active") or 0) for w in m.get("wheels", {}).values()),
             lock_events_failsafe=sum(int(w.get("lock_events_failsafe") or 0) for w in m.get("wheels", {}).values()),
+            lock_speed_max_mps=max((w["lock_speed_max_mps"] for w in m.get("wheels", {}).values() if w.get("lock_speed_max_mps") is not None), default=None),
             degraded_episodes=(m.get("degraded") or {}).get("episodes", 0),
             fault=(m.get("fault") or {}).get("code"),
             fault_time_s=(m.get("fault") or {}).get("time_s"),

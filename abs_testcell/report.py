@@ -17,7 +17,8 @@ Definitions (see the README's "Metrics"):
   (``lock_events_active``) if it began while ABS controlled the wheel, unless
   the supervisor held the valves passive (DEGRADED, FAULT) within the 50 ms
   before it began: that one is the fail-safe reaction's
-  (``lock_events_failsafe``);
+  (``lock_events_failsafe``); ``lock_speed_max_mps``: the highest vehicle speed
+  at which one of the locks under control began;
 - speed estimate error: ABS_STATUS.VehSpeedEst against the true speed, above
   2 m/s during braking;
 - sensor-to-command latency: each VALVE_CMD against the WHEEL_SPEEDS frame
@@ -254,6 +255,10 @@ def _wheel_metrics(data: LogData, t: np.ndarray, v: np.ndarray, k0: int, k1: int
             failsafe = [r for r in began if np.any(passive[(tt >= tt[r[0]] - LOCK_RUNUP_S) & (tt <= tt[r[0]])])]
             w["lock_events_active"] = len(began) - len(failsafe)
             w["lock_events_failsafe"] = len(failsafe)
+            # the highest vehicle speed at which one of the law's locks began, m/s (where a
+            # lock sits against what the actuator allows: campaign_criteria's bounds)
+            law = [r for r in began if r not in failsafe]
+            w["lock_speed_max_mps"] = _num(max(vv[r[0]] for r in law)) if law else None
         first_lock = [r for r in _runs((slip < -0.95) & in_brake) if tt[r[1] - 1] - tt[r[0]] >= 0.02]
         w["time_to_first_lock_s"] = _num(tt[first_lock[0][0]] - t_p) if first_lock else None
         # control quality

@@ -16,23 +16,35 @@ A lock under control on a mu drop carries the wheel's speed loss while the plant
 takes the excess torque away (``drop_loss``): at 1 or more a wheel at the old peak is
 down before the release can act.
 
+Each failing goal is also put to the actuator or to the law (the goals as written are
+counted unchanged; this says which of the misses any law would have, by these estimates):
+
+- saturated beyond 10 %: the actuator's where it needs more than 0.5 s to bring the
+  wheel to the peak (its duty at the limit is its rate), else the law's;
+- a lock under control: the actuator's where every such lock began at or below the
+  speed under which a wheel at the peak is down before the plant's fastest release acts
+  (``down_speed``: past a mu drop, or past a sharp peak, taken as a drop from the peak's
+  mu to the curve's at PAST_PEAK_SLIP), else the law's;
+- efficiency below 0.97 or below a baseline: the law's.
+
+OUT holds the campaign's ``results.jsonl``, or its ``results.csv`` (the shipped
+``docs/campaign`` is one): every row carries the constants its run used.
 Prints the failing cells (all cells with --all) and a JSON summary on its last line.
-Exits 1 if the campaign is incomplete (a run missing or errored): the figures would be
-of another campaign.
+Exits 1 if the campaign is incomplete (a run missing or errored) or a member's runs used
+different constants: the figures would be of another campaign.
 """
 
 from __future__ import annotations
 
 import argparse
 import collections
+import csv
 import json
 import sys
 from pathlib import Path
 from typing import Any
 
 import numpy as np
-import yaml
-
 from abs_common import config as cfgmod
 from abs_testcell.campaign import load_spec
 from plant_node.config import (
@@ -64,9 +76,49 @@ def plant(member: str) -> PlantConfig:
 
 
 DETECT_S = 0.005  # one control period: the law sees the slip run away a period after the drop
+PAST_PEAK_SLIP = 0.3  # a wheel past a sharp peak is there within a few periods; its mu, the curve's there
 
 
-def drop_loss(p: PlantConfig, sc: dict[str, Any]) -> float | None:
+def lag_s(p: PlantConfig) -> float:
+    h = p.hydraulics
+    return (h.lag_ms if h.lag_ms is not None else 1000.0 / (2.0 * np.pi * h.valve_bandwidth_hz)) / 1000.0
+
+
+def loss_rad_s(p: PlantConfig, w: Any, t_a: float, t_b: float) -> float:
+    """A wheel's speed loss, rad/s, while the plant's valve (its own release law: the
+    fastest any law can ask for) takes the torque from t_a down to what the road now takes,
+    t_b (N m), after the solenoid's lag and a control period: the excess decelerates it by
+    about dT (lag + period) / J + dT t_release / (2 J)."""
+    h = p.hydraulics
+    if h.model == "rate":
+        t_rel = max(t_a - t_b, 0.0) / (h.release_rate_nm_per_ms * 1000.0)
+    else:  # orifice flow out of the caliper: dP/dt = -c sqrt(P)
+        g = w.brake_gain_nm_per_bar
+        t_rel = 2.0 * (np.sqrt(t_a / g) - np.sqrt(min(t_b, t_a) / g)) / h.release_coeff
+    dT = max(t_a - t_b, 0.0)
+    return dT * (lag_s(p) + DETECT_S) / w.inertia_kgm2 + dT * t_rel / (2.0 * w.inertia_kgm2)
+
+
+def down_speed(p: PlantConfig, sc: dict[str, Any]) -> float:
+    """The vehicle speed, m/s, at or below which a wheel braked at the peak is down (its
+    speed loss is its whole speed) before the plant's fastest release acts: past a sharp
+    peak (the crossing taken as a drop from the peak's mu to the curve's at PAST_PEAK_SLIP)
+    or at a mu drop (the old peak's torque, or what the rate valve's full apply reached by
+    then, over the new surface's); the worst wheel, the worst surface."""
+    refs = [sc["surfaces"]] + [{k: ch.get(k, sc["surfaces"][k]) for k in ("front", "rear")} for ch in sc.get("surface_changes", [])]
+    worst = 0.0
+    for ref in refs:
+        for k, w in zip(("front", "rear"), (p.front, p.rear)):
+            f = surface(ref[k])
+            s_pk, mu_pk = f.peak
+            if s_pk < PAST_PEAK_SLIP:
+                n = w.normal_load_n * w.radius_m
+                worst = max(worst, loss_rad_s(p, w, mu_pk * n, f.mu(PAST_PEAK_SLIP) * n) * w.radius_m)
+    loss = drop_loss(p, sc, speed=True)
+    return max(worst, loss or 0.0)
+
+
+def drop_loss(p: PlantConfig, sc: dict[str, Any], speed: bool = False) -> float | None:
     """On a scenario whose mu drops mid-stop: the worst wheel's speed loss, as a share of
     its speed at the drop, while the plant's valve (its own release law, the fastest any
     law can ask for) takes the excess torque away, after the solenoid's lag and a control
@@ -75,7 +127,8 @@ def drop_loss(p: PlantConfig, sc: dict[str, Any]) -> float | None:
     wheel by about
     dT (lag + period) / J + dT t_release / (2 J). At 1 or more a wheel held at the old
     peak is down before the release can act (one held below it at the drop, as a relay
-    law's often is, may be saved). None where no mu drops."""
+    law's often is, may be saved). None where no mu drops. ``speed``: the loss as a
+    vehicle speed, m/s, instead of a share (down_speed's)."""
     changes = sc.get("surface_changes", [])
     if not changes:
         return None
@@ -85,7 +138,6 @@ def drop_loss(p: PlantConfig, sc: dict[str, Any]) -> float | None:
         return None
     wheels = (p.front, p.rear)
     h = p.hydraulics
-    lag = (h.lag_ms if h.lag_ms is not None else 1000.0 / (2.0 * np.pi * h.valve_bandwidth_hz)) / 1000.0
     t_on = changes[0]["at_s"] - (sc.get("pedal") or {}).get("apply_at_s", PedalConfig().apply_at_s)
     v = sc["initial_speed_mps"] - sum(mu * w.normal_load_n for mu, w in zip(first, wheels)) / p.mass_kg * max(t_on, 0.0)
     if v <= 0.0:  # the drop comes after the stop would have ended
@@ -95,13 +147,8 @@ def drop_loss(p: PlantConfig, sc: dict[str, Any]) -> float | None:
         t_a, t_b = a * w.normal_load_n * w.radius_m, b * w.normal_load_n * w.radius_m
         if h.model == "rate":
             t_a = min(t_a, h.apply_rate_nm_per_ms * 1000.0 * t_on)
-            t_rel = max(t_a - t_b, 0.0) / (h.release_rate_nm_per_ms * 1000.0)
-        else:  # orifice flow out of the caliper: dP/dt = -c sqrt(P)
-            g = w.brake_gain_nm_per_bar
-            t_rel = 2.0 * (np.sqrt(t_a / g) - np.sqrt(min(t_b, t_a) / g)) / h.release_coeff
-        dT = max(t_a - t_b, 0.0)
-        loss = dT * (lag + DETECT_S) / w.inertia_kgm2 + dT * t_rel / (2.0 * w.inertia_kgm2)
-        worst = max(worst, loss / (v / w.radius_m))
+        loss = loss_rad_s(p, w, t_a, t_b)
+        worst = max(worst, loss * w.radius_m if speed else loss / (v / w.radius_m))
     return worst
 
 
@@ -109,16 +156,56 @@ def mean(xs: list[Any]) -> float:
     return float(np.mean([x if x is not None else 0.0 for x in xs]))
 
 
-def main() -> int:
+def _csv_value(x: str) -> Any:
+    if x == "":
+        return None
+    if x in ("True", "False"):
+        return x == "True"
+    for kind in (int, float):
+        try:
+            return kind(x)
+        except ValueError:
+            pass
+    return x
+
+
+def read_rows(out: Path) -> list[dict[str, Any]]:
+    """The campaign's rows: its results.jsonl, else its results.csv."""
+    if (out / "results.jsonl").exists():
+        return [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines() if line.strip()]
+    if (out / "results.csv").exists():
+        with open(out / "results.csv", newline="", encoding="utf-8") as fh:
+            return [{k: _csv_value(v) for k, v in r.items()} for r in csv.DictReader(fh)]
+    raise FileNotFoundError(f"{out}: no results.jsonl or results.csv")
+
+
+CONSTANTS = ("b3_hat", "ga_hat_nm_per_ms", "beta_lo", "beta_hi")
+
+
+def torque_rate(rows: list[dict[str, Any]], member: str) -> float:
+    """The member's identified mean torque rate, N m/ms (ga_hat times the beta range's
+    middle), from the constants its runs recorded; a ValueError if they differ."""
+    seen = {tuple(r.get(k) for k in CONSTANTS) for r in rows}
+    if len(seen) != 1 or None in next(iter(seen)):
+        raise ValueError(f"{member}: its runs used {len(seen)} sets of constants {sorted(seen, key=str)[:2]}")
+    _, ga, lo, hi = next(iter(seen))
+    return ga * 0.5 * (lo + hi)
+
+
+def main() -> int:  # noqa: PLR0915 - one table
     ap = argparse.ArgumentParser()
-    ap.add_argument("out", help="a campaign's output directory (results.jsonl, constants/)")
+    ap.add_argument("out", help="a campaign's output directory (results.jsonl or results.csv)")
     ap.add_argument("--spec", default="family")
     ap.add_argument("--law", default="robust")
     ap.add_argument("--all", action="store_true", help="print every cell, not only the failing ones")
     a = ap.parse_args()
     out = Path(a.out)
     spec, _ = load_spec(a.spec)
-    rows = [json.loads(line) for line in (out / "results.jsonl").read_text().splitlines() if line.strip()]
+    try:
+        rows = read_rows(out)
+    except (OSError, ValueError) as exc:
+        print(f"error: {exc}", file=sys.stderr)
+        return 1
     cells = collections.defaultdict(list)
     for r in rows:
         cells[(r["member"], r["scenario"], r["law"])].append(r)
@@ -127,16 +214,15 @@ def main() -> int:
     if missing:
         print(f"error: the campaign is incomplete: {len(missing)} cells lack runs (first: {missing[0]})", file=sys.stderr)
         return 1
-    lost = [m for m in spec.members if not (out / "constants" / f"{m}.yaml").exists()]
-    if lost:
-        print(f"error: {out / 'constants'}: no constants for {len(lost)} members (first: {lost[0]}); "
-              "a campaign writes each when that member's commissioning finishes, so one stopped before it has none", file=sys.stderr)
-        return 1
     failing, n_goal = [], 0
-    print(f"{'member':15s} {'scenario':14s} {'reach s':>8} {a.law:>7} {'best baseline':>22} {'sat max':>8} {'locks':>6} faults")
+    print(f"{'member':15s} {'scenario':14s} {'reach s':>8} {a.law:>7} {'best baseline':>22} {'sat max':>8} {'locks':>6} "
+          f"{'lock v':>6} {'down v':>6} faults")
     for m in spec.members:
-        const = yaml.safe_load((out / "constants" / f"{m}.yaml").read_text())["controller"]
-        rate = const["ga_hat_nm_per_ms"] * 0.5 * (const["beta_range"][0] + const["beta_range"][1])  # N m/ms
+        try:
+            rate = torque_rate([r for s in spec.scenarios for r in cells[(m, s, a.law)]], m)
+        except ValueError as exc:
+            print(f"error: mismatched constants: {exc}", file=sys.stderr)
+            return 1
         p = plant(m)
         for s, sc in spec.scenarios.items():
             torque = [peak_mu(sc) * w.normal_load_n * w.radius_m for w in (p.front, p.rear)]
@@ -149,33 +235,48 @@ def main() -> int:
             best = max(bases, key=bases.get) if bases else None
             sat = max((r.get("duty_saturated_max") or 0.0) for r in rr)
             locks = sum(int(r.get("lock_events_active") or 0) for r in rr)
+            lock_v = max((r["lock_speed_max_mps"] for r in rr if r.get("lock_speed_max_mps") is not None), default=None)
+            down_v = down_speed(p, sc)
             faults = sorted({r["fault"] for r in rr if r.get("fault")})
-            why = []
+            why, law_s = [], []
             if goal and eff < 0.97:
                 why.append("efficiency < 0.97")
+                law_s.append(why[-1])
             if goal and best and eff < bases[best]:
                 why.append("below the best baseline")
+                law_s.append(why[-1])
             if sat > 0.10:
                 why.append("saturated > 10 %")
+                if reach <= 0.5:
+                    law_s.append(why[-1])
             loss = drop_loss(p, sc)
             if locks:
                 why.append("lock under control" + (f" (mu drop: speed loss before the release acts {loss:.2f} of the wheel's speed)" if loss is not None else ""))
+                if lock_v is None or lock_v > down_v:
+                    law_s.append("lock under control")
             if faults:
                 why.append("fault")
+                law_s.append(why[-1])
             if why:
-                failing.append({"member": m, "scenario": s, "why": why, "efficiency": round(eff, 4), "saturated": round(sat, 3), "locks": locks})
+                failing.append({"member": m, "scenario": s, "why": why, "the_law_s": law_s, "efficiency": round(eff, 4), "saturated": round(sat, 3), "locks": locks})
             if why or a.all:
                 b = f"{bases[best]:.4f} ({best})" if best else "-"
-                print(f"{m:15s} {s:14s} {reach:7.2f}{'*' if goal else ' '} {eff:7.4f} {b:>22} {sat:8.3f} {locks:6d} {','.join(faults) or '-'}  {'; '.join(why)}")
+                lv = f"{lock_v:6.2f}" if lock_v is not None else f"{'-':>6}"
+                whose = "" if not why else "  [the law's: " + ("; ".join(law_s) or "none") + "]"
+                print(f"{m:15s} {s:14s} {reach:7.2f}{'*' if goal else ' '} {eff:7.4f} {b:>22} {sat:8.3f} {locks:6d} {lv} {down_v:6.2f} "
+                      f"{','.join(faults) or '-'}  {'; '.join(why)}{whose}")
     faults_all = collections.Counter(f"{r['member']}: {r['fault']}" for r in rows if r.get("fault"))
     summary = {
         "benchmark": "campaign_criteria", "campaign": str(out), "law": a.law, "runs": len(rows),
         "cells": len(spec.members) * len(spec.scenarios), "efficiency_goal_cells": n_goal,
         "failing_cells": len(failing),
         "failing_by_reason": dict(collections.Counter(w for f in failing for w in f["why"])),
+        "failing_cells_the_law_s": sum(1 for f in failing if f["the_law_s"]),
+        "the_law_s_by_reason": dict(collections.Counter(w for f in failing for w in f["the_law_s"])),
         "faults_all_laws": dict(faults_all),
     }
-    print("(* = the actuator reaches the peak within 0.5 s: the efficiency goal applies)")
+    print("(* = the actuator reaches the peak within 0.5 s: the efficiency goal applies; lock v: the highest speed a lock "
+          "under control began at, m/s; down v: below it a wheel at the peak is down before the fastest release acts)")
     print(json.dumps(summary))
     return 0
 

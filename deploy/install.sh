@@ -11,10 +11,22 @@ ETC=${ETC:-/etc/abs-node}
 UNITDIR=${UNITDIR:-/etc/systemd/system}
 PY=${PYTHON:-python3}
 
+# The service runs as an unprivileged dynamic user (DynamicUser=yes): it must be able to
+# run the interpreter, or systemd fails it with status 203/EXEC, Permission denied (seen
+# with a pyenv Python under /root). Checked as root, where runuser and nobody exist.
+runnable() {
+  [ "$(id -u)" != 0 ] || ! command -v runuser >/dev/null 2>&1 || ! id -u nobody >/dev/null 2>&1 \
+    || runuser -u nobody -- test -x "$1" || {
+    echo "error: $1: an unprivileged user (the service's) cannot run it: a directory on its path is closed to others (as /root is for a pyenv Python there); use a python3 outside it (PYTHON=/usr/bin/python3, or such an ENV)" >&2
+    exit 1; }
+}
+
 if [ -n "${ENV:-}" ]; then
   [ -x "$ENV/bin/abs-node" ] || { echo "error: $ENV/bin/abs-node does not exist (ENV must be a venv with abs-testcell installed)" >&2; exit 1; }
+  runnable "$ENV/bin/python"
   BIN=$ENV/bin
 else
+  runnable "$(command -v "$PY" || echo "$PY")"
   "$PY" -m venv "$PREFIX" || { echo "error: cannot create a venv in $PREFIX (apt-get install python3-venv)" >&2; exit 1; }
   "$PREFIX/bin/python" -m pip install -q --disable-pip-version-check "$SRC"
   BIN=$PREFIX/bin

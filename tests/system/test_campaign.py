@@ -151,3 +151,20 @@ def test_a_stopped_campaign_keeps_the_constants_it_commissioned(tmp_path):
     assert const.stat().st_mtime_ns == mtime  # read back, not commissioned again
     rows = list(csv.DictReader(open(out / "results.csv")))
     assert len(rows) == 8 and {float(r["b3_hat"]) for r in rows} == {found["b3_hat"]}, rows
+
+
+def test_the_shipped_criteria_follow_from_the_shipped_results():
+    """docs/campaign/criteria.txt is what bench/campaign_criteria.py prints on the shipped
+    results.csv (each row carries the constants its run used): the README's account of
+    where the law misses its goals, and whose miss it is, can be checked from the repo."""
+    p = run_py(["bench/campaign_criteria.py", "docs/campaign"])
+    assert p.returncode == 0, p.stderr
+    assert p.stdout == (ROOT / "docs/campaign/criteria.txt").read_text(), "criteria.txt differs from the script's output"
+
+
+def test_the_criteria_refuse_an_incomplete_campaign(tmp_path):
+    rows = (ROOT / "docs/campaign/results.csv").read_text().splitlines()
+    (tmp_path / "results.csv").write_text("\n".join(rows[:-1]) + "\n")  # the last run missing
+    p = run_py(["bench/campaign_criteria.py", str(tmp_path)])
+    assert p.returncode == 1 and p.stderr.startswith("error: the campaign is incomplete: 1 cells lack runs"), p.stderr
+    assert not p.stdout

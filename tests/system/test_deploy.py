@@ -216,3 +216,23 @@ def test_the_systemd_vm_tests_run_in_ci_and_only_in_their_vm():
     p = subprocess.run([sys.executable, "-m", "pytest", "--collect-only", "-q", "-p", "no:cacheprovider", "tests/vm"],
                        cwd=ROOT, capture_output=True, text=True, env=dict(env, ABS_SYSTEMD_GUEST="1"), timeout=120)
     assert p.returncode == 0 and "test_watchdog_restarts_a_stopped_loop_and_the_plant_fails_safe" in p.stdout, p.stdout
+
+
+def test_install_refuses_an_interpreter_the_service_user_cannot_run(tmp_path):
+    """A venv under a directory closed to others (pytest's tmp_path is 0700, as /root is for
+    a pyenv Python there): the unit's dynamic user would fail with 203/EXEC; the installer
+    says so in one line and installs nothing."""
+    if os.geteuid() != 0 or not shutil.which("runuser"):
+        pytest.skip("the check runs as root, with runuser")
+    closed = tmp_path / "closed"
+    (closed / "venv" / "bin").mkdir(parents=True)
+    closed.chmod(0o700)
+    (closed / "venv" / "bin" / "python").symlink_to(sys.executable)
+    (closed / "venv" / "bin" / "abs-node").write_text(f"#!{closed}/venv/bin/python\n")
+    (closed / "venv" / "bin" / "abs-node").chmod(0o755)
+    dirs = {"PREFIX": tmp_path / "opt", "ETC": tmp_path / "etc", "UNITDIR": tmp_path / "units"}
+    env = dict(os.environ, ENV=str(closed / "venv"), **{k: str(v) for k, v in dirs.items()})
+    p = subprocess.run(["sh", str(DEPLOY / "install.sh")], capture_output=True, text=True, env=env, timeout=60)
+    assert p.returncode == 1 and p.stderr.count("\n") == 1, p.stderr
+    assert p.stderr.startswith(f"error: {closed}/venv/bin/python: an unprivileged user (the service's) cannot run it"), p.stderr
+    assert not dirs["UNITDIR"].exists()
