@@ -409,12 +409,14 @@ def test_watchdog_restarts_a_stopped_loop_and_the_plant_fails_safe(service):
     assert not rec.raw("VALVE_CMD", t_stop + 0.05, t_exec)
     truth = rec.between("PLANT_TRUTH", last_cmd, t_exec)
     failsafe = [t for t, d in truth if d["ValveFailsafe_F"] == 1 and d["ValveFailsafe_R"] == 1]
-    # after its 3 periods without a command, counted in the plant's own cycles (PLANT_TRUTH
-    # every 2 periods: passive by the third one after the last command, a fourth for the
-    # order of arrival), not in wall time: the emulated guest's plant has been seen 650 ms late
+    # after its 3 periods without a command, counted in the plant's own cycles, not in wall
+    # time (the emulated guest's plant has been seen 650 ms late): at this scenario's 15 ms
+    # PLANT_TRUTH goes out every period, before the period's command, so the periods that
+    # missed theirs show 3 frames, and the next is passive (seen: the 4th); one more for a
+    # command that came in the period after its own
     assert failsafe, truth[:5]
     n_before = sum(1 for t, _ in truth if t < failsafe[0])
-    assert n_before <= 3, truth[:5]
+    assert n_before <= 4, truth[:5]
     assert all(d["ValveFailsafe_F"] == 1 for t, d in truth if t > failsafe[0])
     # and control resumes: the new process commands the valves again, READY/ACTIVE on the bus
     t_back = wait_state(rec, ("READY", "ACTIVE"), t_up - 1.0, START_S)
