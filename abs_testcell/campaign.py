@@ -19,6 +19,7 @@ from __future__ import annotations
 import csv
 import itertools
 import json
+import logging
 import math
 import os
 import shutil
@@ -227,6 +228,10 @@ def _client(scheduler: str | None, workers: int | None):  # noqa: ANN202 - dask'
         except OSError as exc:
             raise UserError(f"--scheduler {scheduler}: cannot connect: {exc}", 1) from None
     n = workers or os.cpu_count() or 1
+    # Dask's config sets its loggers to INFO: the local scheduler's start-up and connection
+    # chatter (about 40 lines a campaign) reached the CLI's handler; it follows the CLI's
+    # level (-v) instead
+    logging.getLogger("distributed").setLevel(logging.getLogger().getEffectiveLevel())
     cluster = LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None)
     return Client(cluster)
 

@@ -108,7 +108,9 @@ def test_campaign_on_a_local_cluster_by_default(tmp_path):
     assert p.returncode == 0, p.stderr[-2000:]
     (row,) = list(csv.DictReader(open(out / "results.csv")))
     assert row["ok"] == "True" and float(row["efficiency"]) > 0.95, row
-    assert int(row["worker_pid"]) > 0 and "local" in p.stderr.lower(), p.stderr[-1000:]  # a worker process ran it
+    assert int(row["worker_pid"]) > 0  # a worker process ran it
+    # the local scheduler's INFO chatter stays out of the CLI's stderr (Dask's config sets INFO)
+    assert "distributed." not in p.stderr, p.stderr[-2000:]
 
 
 def test_a_stopped_campaign_keeps_the_constants_it_commissioned(tmp_path):
