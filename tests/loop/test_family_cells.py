@@ -39,6 +39,7 @@ def test_a_lock_after_a_timeouts_passive_valves_is_the_failsafes(family):
     assert row["lock_events"] == 2
     assert row["lock_events_failsafe"] == 2
     assert row["lock_events_active"] == 0
+    assert row["lock_speed_max_mps"] is None  # no lock of the law's to place
     assert row["fault"] is None
 
 
@@ -48,6 +49,8 @@ def test_a_lock_under_the_laws_valves_stays_the_laws(family):
     assert row["degraded_episodes"] == 0
     assert row["lock_events_active"] >= 1
     assert row["lock_events_failsafe"] == 0
+    # it begins at the drop (1.8 s, 0.3 s into the stop from 17.88 m/s; seen 15.27 m/s)
+    assert 14.0 < row["lock_speed_max_mps"] < 17.0
 
 
 def test_the_rebuild_takes_a_heavy_wheel_back_to_its_target_after_a_wet_to_dry_jump(family):
