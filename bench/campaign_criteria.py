@@ -45,6 +45,7 @@ from pathlib import Path
 from typing import Any
 
 import numpy as np
+
 from abs_common import config as cfgmod
 from abs_testcell.campaign import load_spec
 from plant_node.config import (

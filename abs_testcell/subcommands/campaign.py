@@ -9,7 +9,6 @@ from abs_common.cli import output_dir, subcommand
 from abs_common.errors import UserError, sigterm_as_interrupt
 
 
-
 def add_subparser(sub: argparse._SubParsersAction) -> None:
     p = subcommand(sub, "campaign", help="a robustness campaign: laws x plant family x seeds, on a Dask cluster")
     p.add_argument("spec", nargs="?", default="family", help="campaign YAML, or its name among the shipped ones (family, quick)")

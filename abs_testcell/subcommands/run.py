@@ -11,7 +11,6 @@ from abs_common.errors import UserError
 from abs_node.config import LAWS
 
 
-
 def _cpus(text: str) -> tuple[int, int | None]:
     a, _, b = text.partition(",")
     return parse_cpu(a), (parse_cpu(b) if b else None)
