@@ -296,7 +296,7 @@ def add_bus_arguments(parser: Any) -> None:
         metavar="BYTES",
         help="socket receive buffer, SocketCAN and udp_multicast (as candump -r): frames that arrive while the "
         "process is not scheduled wait instead of being dropped (abs-testcell run: every socket of the run, "
-        "the nodes' and the recorder's, whose default is 8 MiB)",
+        "the nodes' and the recorder's, whose default is 32 MiB)",
     )
 
 

@@ -52,7 +52,7 @@ from abs_common.logs import LOCKSTEP_STEP_S as STEP
 
 log = logging.getLogger(__name__)
 
-RECORDER_RCVBUF = 8 << 20  # bytes: about 10 000 frames wait in the kernel while the recorder is not scheduled
+RECORDER_RCVBUF = 32 << 20  # bytes: frames wait in the kernel while the recorder is not scheduled (udp_multicast, one unread socket: 8 MiB held 20 164 of a 60 000-frame burst, 32 MiB all of it; a flood test lost 63 frames at 8 MiB)
 QUIET_S = 0.25  # the bus is drained once no frame came for this long after the nodes ended
 
 # what python-can writes, by suffix (with or without .gz where python-can compresses)
