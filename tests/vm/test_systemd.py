@@ -419,7 +419,9 @@ def test_watchdog_restarts_a_stopped_loop_and_the_plant_fails_safe(service):
     assert n_before <= 4, truth[:5]
     assert all(d["ValveFailsafe_F"] == 1 for t, d in truth if t > failsafe[0])
     # and control resumes: the new process commands the valves again, READY/ACTIVE on the bus
-    t_back = wait_state(rec, ("READY", "ACTIVE"), t_up - 1.0, START_S)
+    # (from the new process's exec: its first READY frames can come before systemd reports
+    # READY=1, seen 0.75 s before it in the emulated guest)
+    t_back = wait_state(rec, ("READY", "ACTIVE"), t_exec, START_S)
     wait_for("the plant applying commands again", lambda: any(d["ValveFailsafe_F"] == 0 for _, d in rec.between("PLANT_TRUTH", t_back)), 30, 0.5)
     t_cmd = min(t for t, _ in rec.raw("VALVE_CMD", t_exec))
     t_fs0 = min(t for t, d in rec.between("PLANT_TRUTH", t_exec) if d["ValveFailsafe_F"] == 0)
@@ -541,7 +543,10 @@ def test_a_crash_restarts_and_the_start_limit_stops_a_crash_loop(service):
     died = first(j, r"Main process exited, code=killed, status=9/KILL")
     assert died and int(s["NRestarts"]) == n0 + 1
     assert t_exec - t_kill <= RESTART_S + SLACK_S
-    wait_state(rec, ("READY", "ACTIVE"), mono() - 1.0, START_S)
+    # the new process's READY/ACTIVE, from its exec on (a window from "now - 1 s" missed it
+    # in a slow emulated guest: READY and ACTIVE for 150 ms, then a fault at once, as the
+    # plant there ran up to 1.9 s late)
+    wait_state(rec, ("READY", "ACTIVE"), t_exec, START_S)
     note("### crash: SIGKILL to the node (t = 0)",
          f"{died[1]}  at {died[0] - t_kill:+.2f} s; new PID {new} exec'd at {t_exec - t_kill:+.2f} s (RestartSec 1), NRestarts {n0} -> {s['NRestarts']}",
          f"freshness file after the stop and start: {service['fresh_stopped']} -> {fresh_restart}")
