@@ -20,8 +20,9 @@ controlled, this seeker moves its target towards the peak:
   there anyway) or the estimate is noise; the entry's transient (``settle_ms``) and a
   jump of the road's torque (``jump_share``: a new surface; confirmed by the next
   JUMP_CONFIRM samples, it starts the target afresh from the configured one,
-  ``jump_restart``, except under a relay law, whose phases make such jumps) are not
-  measured, and the
+  ``jump_restart``, except under a relay law, whose phases make such jumps, and except
+  where the slip fell with the torque, far from its mean: the wheel's recovery from a
+  runaway sweeping the curve's rising side) are not measured, and the
   target stops, without dither, while the valve is often held at its limit (the same
   limit two samples in a row, ``max_saturated`` over ``saturation_window_ms``: a slow
   actuator's slip follows the valve, not the dither, and a dither past the peak is a
@@ -29,11 +30,17 @@ controlled, this seeker moves its target towards the peak:
   speed reading is not one, the valve follows its mean; under a relay law every limit
   counts, its duty is there by design), coming down to the configured
   target if it was above it (never up: a target lowered by the next rule stays);
-- a full release while the slip still runs beyond the target, with a valve that can
+- a full release while the slip runs away beyond the target (past RUNAWAY targets: a
+  noisy reading's release is nearer), with a valve that can
   follow the dither and take the pedal's whole torque away within ``release_reach_s``
   (at the identified ga_hat), says the curve falls there faster than
   the loop can hold (a sharp peak below the target): the target comes down at
-  ``rate_per_s`` while it lasts. (A slower valve's full release is the valve's lag, not
+  ``rate_per_s`` while it lasts. Only a runaway that begins after the slip has been back
+  near the target, settle_ms after control started or a new surface was confirmed,
+  counts: the entry's overshoot and a mu drop's deep slip are the start's and the
+  surface's, not the curve's (a road torque's jump, which restarts the slope's
+  averages, no longer pauses this rule: it did so at every runaway's recovery, and a
+  target above a 0.05 peak came down a few thousandths a runaway). (A slower valve's full release is the valve's lag, not
   the curve: seen lowering the target to the range's floor on a 1 N m/ms valve; the
   pedal's torque, not the present one, which is small on ice for any valve. Nor is it
   for a relay law, whose duty is at a limit by design.)
@@ -73,9 +80,13 @@ class SeekState:
     jump_n: int = 0  # samples beyond the road torque's mean since a jump (0: none pending)
     jump_ref: float = 0.0  # that mean, N m
     jump_dir: float = 0.0  # the jump's sign
+    surface_s: float = 0.0  # s since control started or a new surface was confirmed
+    armed: bool = False  # the slip has been back within RUNAWAY targets since settle_ms after either
 
 
 JUMP_CONFIRM = 3  # samples after a jump that must stay beyond it for a new surface
+RUNAWAY = 1.5  # a full release with the slip beyond this many targets: the slip ran away (a noisy reading's is nearer)
+SWEEP_SHARE = 0.25  # a slip this share of its mean away, moved with the torque: the curve swept, not a surface
 
 
 class PeakSeeker:
@@ -107,8 +118,9 @@ class PeakSeeker:
         st.lam_0 = st.lam_c
         st.tb_prev = st.tb_pp = st.sat = st.limit_prev = 0.0
         st.slow = False
-        st.since = 0.0
+        st.since = st.surface_s = 0.0
         st.jump_n = 0
+        st.armed = False
 
     def pause(self, st: SeekState, omega: float) -> None:
         """A cycle out of slip control (a probe of the speed estimator): the target stays,
@@ -144,7 +156,10 @@ class PeakSeeker:
             # (never up: a target the seeker lowered was lowered for a reason)
             st.lam_c -= min(step, st.lam_c - st.lam_0)
         quick = tb_max_nm <= c.release_reach_s * self.full_rate  # the valve takes the pedal's torque away in time
-        if duty <= -0.999 and lam_mag > st.lam_c and quick and not self.relay and not st.slow and st.since >= settle:
+        away = lam_mag > RUNAWAY * st.lam_c
+        if not away and st.surface_s >= settle:
+            st.armed = True
+        if duty <= -0.999 and away and st.armed and quick and not self.relay and not st.slow and not st.jump_n:
             # full release and the slip still beyond the target, with a valve that takes the
             # pedal's whole torque away within release_reach_s and swings the dither's: the
             # curve falls there faster than the loop can hold (past a sharp peak, the slip
@@ -165,11 +180,13 @@ class PeakSeeker:
             return self.target(st)
         lam_mag = lam_then
         st.since += dt
+        st.surface_s += dt
         if st.jump_n:  # a jump seen: a new surface once the next samples stay beyond it too
             if (road - st.jump_ref) * st.jump_dir > c.jump_share * st.jump_ref:
                 st.jump_n += 1
                 if st.jump_n > JUMP_CONFIRM:  # the target found belonged to the old surface
                     st.lam_c, st.jump_n = st.lam_0, 0  # (up too: a target lowered on the old surface was lowered for it)
+                    st.surface_s, st.armed = 0.0, False
             else:  # one sample's noise
                 st.jump_n = 0
         if st.since < settle:  # the entry's transient: not the tyre's curve
@@ -182,7 +199,13 @@ class PeakSeeker:
             # the road's torque jumped (a new surface): not the slip's doing, so not the
             # curve's slope; measure afresh once the law has settled on it
             st.started, st.since = False, 0.0
-            if c.jump_restart and not self.relay:  # a relay law's road torque jumps with its own cycle
+            # a new surface moves the torque and the slip apart (less grip: the torque falls,
+            # the wheel slows; more: the torque rises, the wheel spins up); the two moving
+            # together far from the slip's mean is the curve's rising side, swept by the
+            # wheel's recovery from a runaway (seen: every entry's recovery on a sharp peak
+            # taken for a new surface, the target back at the configured one above the peak)
+            along = (road - st.m_f) * (lam_mag - st.m_l) > 0.0 and abs(lam_mag - st.m_l) > SWEEP_SHARE * st.m_l
+            if c.jump_restart and not self.relay and not along:  # a relay law's road torque jumps with its own cycle
                 st.jump_n, st.jump_ref, st.jump_dir = 1, st.m_f, 1.0 if road > st.m_f else -1.0
             return self.target(st)
         window = c.window_ms / 1000.0

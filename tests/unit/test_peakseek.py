@@ -131,43 +131,82 @@ def test_the_target_holds_below_the_seekers_minimum_speed():
     assert steps == [1]
 
 
-def _released(valve_rate: float, seconds: float, full_rate: float = 20.0, relay: bool = False) -> tuple[list[float], PeakSeekConfig]:
-    """Full release every sample while the slip stays at 0.15, beyond a target of 0.1 (a
-    wheel running away past a sharp peak); returns the target centres."""
+def _released(valve_rate: float, seconds: float, full_rate: float = 20.0, relay: bool = False, slip: float = 0.25,
+              near_s: float = 0.2, jump: bool = False) -> tuple[list[float], PeakSeekConfig, int]:
+    """The slip on its target of 0.1 for ``near_s``, then at ``slip`` with a full release every
+    sample (a wheel running away past a sharp peak); ``jump``: the road's torque halves as the
+    runaway begins and stays there (a new, slipperier surface). Returns the target centres and
+    the sample the runaway begins at."""
     cfg = PeakSeekConfig(enabled=True)
     seeker, st = PeakSeeker(cfg, B3, valve_rate, full_rate, relay), SeekState()
     x1 = 60.0
-    seeker.start(st, 0.1, x1 * 0.85)
+    seeker.start(st, 0.1, x1 * 0.9)
     out = []
-    for _ in range(int(seconds / DT)):
-        seeker.step(st, 0.15, 500.0, x1 * 0.85, DT, -1.0, 1000.0)  # a pedal of 1000 N m
+    k0 = int(near_s / DT)
+    for k in range(int(seconds / DT)):
+        lam, duty = (0.1, 0.0) if k < k0 else (slip, -1.0)
+        road = 250.0 if jump and k >= k0 else 500.0
+        seeker.step(st, lam, road, x1 * (1.0 - lam), DT, duty, 1000.0)  # a pedal of 1000 N m
         out.append(st.lam_c)
-    return out, cfg
+    return out, cfg, k0
 
 
-def test_a_full_release_beyond_the_target_lowers_it():
+def test_a_runaway_beyond_the_target_lowers_it():
     # seen in the family campaign: a peak at slip 0.05, mu 1.2; the target held at 0.1 and the
     # wheel ran away past the peak again and again with the valve at full release
-    c, cfg = _released(20.0, 0.25)
-    n_settle = int(cfg.settle_ms / 1000 / DT)
-    assert all(x == pytest.approx(0.1) for x in c[: n_settle - 1])  # not during the entry's transient
-    assert c[-1] < 0.1 - 0.8 * cfg.rate_per_s * (0.25 - cfg.settle_ms / 1000)  # then down at about rate_per_s
-    assert min(c) >= cfg.slip_range[0]
+    c, cfg, k0 = _released(20.0, 0.45)
+    assert all(x == pytest.approx(0.1) for x in c[:k0])
+    n = int(0.08 / DT)
+    assert c[k0 + n] < 0.1 - 0.8 * cfg.rate_per_s * n * DT  # then down at about rate_per_s
+    assert c[-1] == pytest.approx(cfg.slip_range[0])  # while it lasts, to the range's floor
+    # the entry's own overshoot is not one: the slip has not yet been back near the target
+    c, _, _ = _released(20.0, 0.45, near_s=0.0)
+    assert all(x == pytest.approx(0.1) for x in c)
+    # nor a slip a noisy reading's distance beyond it (seen on the noisy sensor: releases at
+    # slip 0.10-0.13 on a target of 0.09 took a 30 m/s low-mu stop's target to 0.07, 0.981 -> 0.958)
+    c, _, _ = _released(20.0, 0.45, slip=0.14)
+    assert all(x == pytest.approx(0.1) for x in c)
+
+
+def test_the_runaway_a_new_surface_begins_with_is_not_the_curve():
+    # a mu drop: the slip runs deep while the wheel recovers on the new surface; seen taking a
+    # heavy wheel's target from the wet drum's peak at 0.11 to 0.05 (0.990 -> 0.985)
+    c, _, k0 = _released(20.0, 0.6, jump=True)
+    assert min(c) > 0.095  # a sample's step before the jump is seen
+    assert all(x == pytest.approx(0.1) for x in c[k0 + 5:])  # then the new surface's start, and no lowering
+
+
+def test_a_recovery_down_the_curves_rising_side_is_no_new_surface():
+    # seen on a sharp peak (0.05): the wheel's recovery from each runaway, the slip falling to
+    # 0.01 and the road's torque with it, taken for a new surface: the target back at the
+    # configured 0.1 above the peak, and the next runaway
+    cfg = PeakSeekConfig(enabled=True)
+    seeker, st = PeakSeeker(cfg, B3, 20.0, 20.0), SeekState()
+    omega = 50.0  # the speed steady: the road's torque is the brake's
+    seeker.start(st, 0.1, omega)
+    for k in range(int(0.3 / DT) + 16):
+        runaway = k >= int(0.3 / DT)
+        seeker.step(st, 0.25 if runaway else 0.1, 400.0 if runaway else 500.0, omega, DT, -1.0 if runaway else 0.0, 1000.0)
+    lowered = st.lam_c
+    assert lowered < 0.07
+    for _ in range(12):  # the recovery: slip and torque fall together, far from their means
+        seeker.step(st, 0.01, 200.0, omega, DT, 1.0, 1000.0)
+    assert st.lam_c == pytest.approx(lowered)
 
 
 def test_a_slow_valves_full_release_is_the_valves_not_the_curves():
-    c, _ = _released(0.001, 0.4)  # a valve that cannot swing the dither's torque
+    c, _, _ = _released(0.001, 0.45)  # a valve that cannot swing the dither's torque
     assert all(x == pytest.approx(0.1) for x in c)
     # nor one that takes longer than release_reach_s to take the pedal's 1000 N m away (1 N m/ms:
     # 1 s): seen lowering the target to the range's floor on a wet road (efficiency 0.62)
-    c, _ = _released(20.0, 0.4, full_rate=1.0)
+    c, _, _ = _released(20.0, 0.45, full_rate=1.0)
     assert all(x == pytest.approx(0.1) for x in c)
 
 
 def test_a_relay_laws_full_release_is_its_design():
     # bang-bang releases in full whenever the slip is beyond the target: seen taking the
     # baselines' targets to the range's floor (bang-bang 0.770 -> 0.562 on the 0.25 peak)
-    c, _ = _released(20.0, 0.4, relay=True)
+    c, _, _ = _released(20.0, 0.45, relay=True)
     assert all(x == pytest.approx(0.1) for x in c)
     from abs_node.config import load_abs
     from abs_node.controller import make_law
