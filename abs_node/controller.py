@@ -150,7 +150,7 @@ class WheelController:
                     self.seeker.pause(self.seek, x2)
                 else:
                     self.braking_target = -self.seeker.step(
-                        self.seek, -lam_raw, wp.brake_gain_nm_per_bar * m.pressure_bar[i], x2, m.dt or dt, c.u, wp.brake_gain_nm_per_bar * m.master_bar
+                        self.seek, -lam_raw, wp.brake_gain_nm_per_bar * m.pressure_bar[i], x2, m.dt or dt, c.u, wp.brake_gain_nm_per_bar * m.master_bar, -lam
                     )
             inp.target = self.braking_target if braking else wp.spin_target_slip
             inp.supply_bar = m.master_bar if braking else self.supply_bar

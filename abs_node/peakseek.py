@@ -30,8 +30,9 @@ controlled, this seeker moves its target towards the peak:
   speed reading is not one, the valve follows its mean; under a relay law every limit
   counts, its duty is there by design), coming down to the configured
   target if it was above it (never up: a target lowered by the next rule stays);
-- a full release while the slip runs away beyond the target (past RUNAWAY targets: a
-  noisy reading's release is nearer), with a valve that can
+- a release (half duty or more, two samples in a row: one sample's is a noisy reading's)
+  while the law's filtered slip runs away beyond the target (past RUNAWAY targets: a
+  noisy reading's is nearer), with a valve that can
   follow the dither and take the pedal's whole torque away within ``release_reach_s``
   (at the identified ga_hat), says the curve falls there faster than
   the loop can hold (a sharp peak below the target): the target comes down at
@@ -82,10 +83,11 @@ class SeekState:
     jump_dir: float = 0.0  # the jump's sign
     surface_s: float = 0.0  # s since control started or a new surface was confirmed
     armed: bool = False  # the slip has been back within RUNAWAY targets since settle_ms after either
+    releasing: int = 0  # samples in a row the valve has released at half duty or more
 
 
 JUMP_CONFIRM = 3  # samples after a jump that must stay beyond it for a new surface
-RUNAWAY = 1.5  # a full release with the slip beyond this many targets: the slip ran away (a noisy reading's is nearer)
+RUNAWAY = 1.5  # a release with the slip beyond this many targets: the slip ran away (a noisy reading's is nearer)
 SWEEP_SHARE = 0.25  # a slip this share of its mean away, moved with the torque: the curve swept, not a surface
 
 
@@ -119,7 +121,7 @@ class PeakSeeker:
         st.tb_prev = st.tb_pp = st.sat = st.limit_prev = 0.0
         st.slow = False
         st.since = st.surface_s = 0.0
-        st.jump_n = 0
+        st.jump_n = st.releasing = 0
         st.armed = False
 
     def pause(self, st: SeekState, omega: float) -> None:
@@ -135,11 +137,13 @@ class PeakSeeker:
         return st.lam_c * (1.0 + self.cfg.dither * math.sin(2.0 * math.pi * self.cfg.dither_hz * st.t))
 
     def step(self, st: SeekState, lam_mag: float, tb_nm: float, omega: float, dt: float, duty: float = 0.0,
-             tb_max_nm: float = math.inf) -> float:
+             tb_max_nm: float = math.inf, lam_law: float | None = None) -> float:
         """A fresh sample: slip magnitude ``lam_mag``, brake torque ``tb_nm``, wheel speed
         ``omega`` (rad/s), ``dt`` s since the last; ``duty``: the last signed valve duty
         (+1 full apply, -1 full release); ``tb_max_nm``: the torque the driver's pedal
-        asks for (the master cylinder's). Returns the next target's magnitude."""
+        asks for (the master cylinder's); ``lam_law``: the slip magnitude the law regulates
+        (filtered; default ``lam_mag``), which a runaway is judged on. Returns the next
+        target's magnitude."""
         c = self.cfg
         settle = c.settle_ms / 1000.0
         a_sat = min(dt / (c.saturation_window_ms / 1000.0), 1.0) if dt > 0 else 0.0
@@ -156,11 +160,12 @@ class PeakSeeker:
             # (never up: a target the seeker lowered was lowered for a reason)
             st.lam_c -= min(step, st.lam_c - st.lam_0)
         quick = tb_max_nm <= c.release_reach_s * self.full_rate  # the valve takes the pedal's torque away in time
-        away = lam_mag > RUNAWAY * st.lam_c
+        away = (lam_mag if lam_law is None else lam_law) > RUNAWAY * st.lam_c
         if not away and st.surface_s >= settle:
             st.armed = True
-        if duty <= -0.999 and away and st.armed and quick and not self.relay and not st.slow and not st.jump_n:
-            # full release and the slip still beyond the target, with a valve that takes the
+        st.releasing = st.releasing + 1 if duty <= -0.5 else 0
+        if st.releasing >= 2 and away and st.armed and quick and not self.relay and not st.slow and not st.jump_n:
+            # a held release and the slip run away beyond the target, with a valve that takes the
             # pedal's whole torque away within release_reach_s and swings the dither's: the
             # curve falls there faster than the loop can hold (past a sharp peak, the slip
             # runs away): down towards the stable side

@@ -168,6 +168,25 @@ def test_a_runaway_beyond_the_target_lowers_it():
     assert all(x == pytest.approx(0.1) for x in c)
 
 
+def test_a_runaway_is_a_sustained_release_on_the_laws_slip():
+    cfg = PeakSeekConfig(enabled=True)
+
+    def run(duties, lam_law=None):
+        seeker, st = PeakSeeker(cfg, B3, 20.0, 20.0), SeekState()
+        seeker.start(st, 0.1, 54.0)
+        for k in range(int(0.45 / DT)):
+            near = k < int(0.2 / DT)
+            seeker.step(st, 0.1 if near else 0.25, 500.0, 54.0 - (0.0 if near else 8.0), DT, 0.0 if near else duties(k), 1000.0,
+                        None if near else lam_law)
+        return st.lam_c
+
+    assert run(lambda k: -0.6) < 0.07  # a partial release held: the slip ran away as well
+    # one sample's release at a time (a noisy reading's: the valve follows its mean) is not one
+    assert run(lambda k: -1.0 if k % 2 else 0.3) == pytest.approx(0.1)
+    # nor a raw reading beyond while the law's filtered slip is not
+    assert run(lambda k: -1.0, lam_law=0.12) == pytest.approx(0.1)
+
+
 def test_the_runaway_a_new_surface_begins_with_is_not_the_curve():
     # a mu drop: the slip runs deep while the wheel recovers on the new surface; seen taking a
     # heavy wheel's target from the wet drum's peak at 0.11 to 0.05 (0.990 -> 0.985)
@@ -187,9 +206,12 @@ def test_a_recovery_down_the_curves_rising_side_is_no_new_surface():
     for k in range(int(0.3 / DT) + 16):
         runaway = k >= int(0.3 / DT)
         seeker.step(st, 0.25 if runaway else 0.1, 400.0 if runaway else 500.0, omega, DT, -1.0 if runaway else 0.0, 1000.0)
+    # the recovery: slip and torque fall together, far from their means (the first sample's
+    # torque is still the runaway's: the slope of its last sample)
+    seeker.step(st, 0.01, 200.0, omega, DT, 1.0, 1000.0)
     lowered = st.lam_c
     assert lowered < 0.07
-    for _ in range(12):  # the recovery: slip and torque fall together, far from their means
+    for _ in range(12):
         seeker.step(st, 0.01, 200.0, omega, DT, 1.0, 1000.0)
     assert st.lam_c == pytest.approx(lowered)
 
