@@ -21,7 +21,7 @@ controlled, this seeker moves its target towards the peak:
   jump of the road's torque (``jump_share``: a new surface; confirmed by the next
   JUMP_CONFIRM samples, it starts the target afresh from the configured one,
   ``jump_restart``, except under a relay law, whose phases make such jumps, and except
-  where the slip fell with the torque, far from its mean: the wheel's recovery from a
+  where the slip moved with the torque, far from its mean: the wheel's recovery from a
   runaway sweeping the curve's rising side) are not measured, and the
   target stops, without dither, while the valve is often held at its limit (the same
   limit two samples in a row, ``max_saturated`` over ``saturation_window_ms``: a slow
@@ -39,9 +39,10 @@ controlled, this seeker moves its target towards the peak:
   ``rate_per_s`` while it lasts. Only a runaway that begins after the slip has been back
   near the target, settle_ms after control started or a new surface was confirmed,
   counts: the entry's overshoot and a mu drop's deep slip are the start's and the
-  surface's, not the curve's (a road torque's jump, which restarts the slope's
-  averages, no longer pauses this rule: it did so at every runaway's recovery, and a
-  target above a 0.05 peak came down a few thousandths a runaway). (A slower valve's full release is the valve's lag, not
+  surface's, not the curve's. A jump of the road's torque restarts the slope's averages
+  but does not pause this rule (every runaway's recovery makes one: paused, a target
+  above a 0.05 peak came down a few thousandths a runaway). (A slower valve's release
+  is the valve's lag, not
   the curve: seen lowering the target to the range's floor on a 1 N m/ms valve; the
   pedal's torque, not the present one, which is small on ice for any valve. Nor is it
   for a relay law, whose duty is at a limit by design.)

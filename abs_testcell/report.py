@@ -36,6 +36,7 @@ from typing import Any
 import numpy as np
 
 from abs_common.dbc import Contract, load_contract
+from abs_node.supervisor import PASSIVE_STATES
 from plant_node.oracle import WINDOW, crossing
 
 from abs_common.logs import LogData
@@ -210,9 +211,9 @@ def compute(data: LogData, contract: Contract | None = None) -> dict[str, Any]:
 
 def _failsafe_states(contract: Any) -> list[int]:
     """ABS_STATUS.State values in which the supervisor holds the valves passive after
-    control had begun (DEGRADED, FAULT)."""
+    control had begun (its passive states but INIT: DEGRADED, FAULT)."""
     ch = contract.choices("ABS_STATUS", "State")
-    return [ch[n] for n in ("DEGRADED", "FAULT") if n in ch]
+    return [ch[n] for n in PASSIVE_STATES if n != "INIT" and n in ch]
 
 
 def _duty(cmd: Any, sfx: str) -> np.ndarray:
