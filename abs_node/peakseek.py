@@ -10,7 +10,10 @@ controlled, this seeker moves its target towards the peak:
   and dw/dt the central difference around the sample (so the sample's own speed noise,
   which is in its slip, is not in its torque);
 - a small sine (``dither``, a share of the target, at ``dither_hz``) on the target keeps the slip moving, so the
-  local slope of that torque over the slip is always measurable: the ratio of the
+  local slope of that torque over the slip is always measurable; its amplitude shrinks
+  where it would take more than DITHER_SHARE of the slowest valve's rate (a dither at the
+  valve's whole rate leaves none to hold the slip: seen holding the duty at a limit in
+  0.148 of the cycles behind a 1 N m/ms valve on the 0.25 peak, 0.090 with it shrunk): the ratio of the
   covariance of torque and slip to the slip's variance, both about their running means
   (``window_ms``) so the stop's slow trend (the speed falling) drops out;
 - the slope as an elasticity, d ln F / d ln slip (scale-free: the same on ice and on dry
@@ -85,10 +88,12 @@ class SeekState:
     surface_s: float = 0.0  # s since control started or a new surface was confirmed
     armed: bool = False  # the slip has been back within RUNAWAY targets since settle_ms after either
     releasing: int = 0  # samples in a row the valve has released at half duty or more
+    dither: float = 0.0  # the dither's amplitude now, a share of the target (at most the configured)
 
 
 JUMP_CONFIRM = 3  # samples after a jump that must stay beyond it for a new surface
 RUNAWAY = 1.5  # a release with the slip beyond this many targets: the slip ran away (a noisy reading's is nearer)
+DITHER_SHARE = 0.35  # of the slowest valve's torque rate the dither may take (the rest holds the slip; 0.25 and 0.5 were worse)
 SWEEP_SHARE = 0.25  # a slip this share of its mean away, moved with the torque: the curve swept, not a surface
 
 
@@ -107,12 +112,14 @@ class PeakSeeker:
         self.full_rate = full_rate_nm_per_ms * 1000.0  # N m/s
         self.w_d = 2.0 * math.pi * cfg.dither_hz
 
-    def can_follow(self, st: SeekState, road_nm: float, x1: float) -> bool:
-        """Whether the valve can swing the torque the dither needs: the wheel's inertia moved
-        through the dither's slip, Jw x1 d w_d, and the tyre's force along the curve's rising
-        side (an elasticity of one half), d F / 2, at the dither's frequency w_d."""
-        amp = self.cfg.dither * (0.5 * road_nm + self.jw * x1 * st.lam_c * self.w_d)
-        return self.w_d * amp <= self.valve_rate
+    def fit_dither(self, st: SeekState, road_nm: float, x1: float) -> float:
+        """The dither's amplitude the valve can swing within DITHER_SHARE of its slowest
+        rate, as a share of the target (at most the configured): per unit share, the
+        dither moves the wheel's inertia through its slip, Jw x1 lam w_d, and the tyre's
+        force along the curve's rising side (an elasticity of one half), F / 2, at its
+        frequency w_d."""
+        per_share = self.w_d * (0.5 * road_nm + self.jw * x1 * st.lam_c * self.w_d)
+        return min(self.cfg.dither, DITHER_SHARE * self.valve_rate / max(per_share, 1e-9))
 
     def start(self, st: SeekState, target_mag: float, omega: float) -> None:
         """Control starts: the configured target is the first guess."""
@@ -121,6 +128,7 @@ class PeakSeeker:
         st.lam_0 = st.lam_c
         st.tb_prev = st.tb_pp = st.sat = st.limit_prev = 0.0
         st.slow = False
+        st.dither = self.cfg.dither
         st.since = st.surface_s = 0.0
         st.jump_n = st.releasing = 0
         st.armed = False
@@ -135,7 +143,7 @@ class PeakSeeker:
         """This step's target slip magnitude: the centre plus the dither."""
         if st.slow or st.sat > self.cfg.max_saturated:  # the valve cannot follow: no dither either
             return st.lam_c
-        return st.lam_c * (1.0 + self.cfg.dither * math.sin(2.0 * math.pi * self.cfg.dither_hz * st.t))
+        return st.lam_c * (1.0 + st.dither * math.sin(2.0 * math.pi * self.cfg.dither_hz * st.t))
 
     def step(self, st: SeekState, lam_mag: float, tb_nm: float, omega: float, dt: float, duty: float = 0.0,
              tb_max_nm: float = math.inf, lam_law: float | None = None) -> float:
@@ -154,7 +162,8 @@ class PeakSeeker:
         st.limit_prev = at_limit
         st.sat += a_sat * ((1.0 if held else 0.0) - st.sat)
         x1 = omega / max(1.0 - lam_mag, 0.05)
-        st.slow = not self.can_follow(st, st.m_f if st.started else tb_nm, x1)
+        st.dither = self.fit_dither(st, st.m_f if st.started else tb_nm, x1)
+        st.slow = st.dither < DITHER_SHARE * c.dither  # the configured dither would take the valve's whole rate
         step = c.rate_per_s * dt
         if (st.slow or st.sat > c.max_saturated) and st.lam_c > st.lam_0:
             # no slope to trust: back down towards the configured target, which needs none
@@ -222,7 +231,7 @@ class PeakSeeker:
         st.c_fl += a * (df * dl - st.c_fl)
         st.c_ll += a * (dl * dl - st.c_ll)
         st.n += dt
-        if st.n >= window and st.c_ll > (0.1 * c.dither * st.lam_c) ** 2 and st.m_f > 0 and st.m_l > 0:
+        if st.n >= window and st.c_ll > (0.1 * st.dither * st.lam_c) ** 2 and st.m_f > 0 and st.m_l > 0:
             e = (st.c_fl / st.c_ll) * st.m_l / st.m_f  # d ln F / d ln slip
             excess = abs(e) - c.elasticity_deadband
             # a valve at its limit does not follow the target: the slip's motion is then the

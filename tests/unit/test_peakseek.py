@@ -257,3 +257,23 @@ def test_one_samples_jump_is_no_new_surface():
     # stays (seen: sensor_noisy on the 0.25 peak, a restart on every such sample, 0.981 -> 0.953)
     c = drive(peak_surface(0.25, 0.3), 0.1, 2.0, spike_at=1.5)
     assert c[int(1.49 / DT)] > 0.18 and c[int(1.6 / DT)] > 0.18
+
+
+def test_the_dither_takes_a_share_of_a_slow_valves_rate():
+    # seen behind a 1 N m/ms valve on the 0.25 peak: the configured dither took the valve's
+    # whole rate at speed, the duty at a limit in 0.148 of the cycles (0.090 with it shrunk)
+    cfg = PeakSeekConfig(enabled=True)
+    x1, lam, road = 60.0, 0.1, 500.0
+    w_d = 2.0 * math.pi * cfg.dither_hz
+    need = cfg.dither * w_d * (0.5 * road + x1 * lam * w_d / B3)  # N m/s, the configured dither's torque rate
+
+    def swing(valve_nm_per_s: float) -> tuple[float, bool]:
+        seeker, st = PeakSeeker(cfg, B3, valve_rate_nm_per_ms=valve_nm_per_s / 1000.0), SeekState()
+        seeker.start(st, lam, x1 * (1 - lam))
+        targets = [seeker.step(st, lam, road, x1 * (1 - lam), DT) for _ in range(int(0.2 / DT))]
+        return max(abs(t / lam - 1.0) for t in targets), st.slow
+
+    assert swing(need / 0.2) == (pytest.approx(cfg.dither, rel=0.01), False)  # a fast valve: the configured
+    # the configured one would take 0.7 of the rate: shrunk to the 0.35 share, half of it
+    assert swing(need / 0.7) == (pytest.approx(0.5 * cfg.dither, rel=0.01), False)
+    assert swing(need / 1.2) == (0.0, True)  # more than the whole rate: slow, no dither
