@@ -46,7 +46,7 @@ WHEELS = ("front", "rear")
 BETA_HI = 1.2  # the paper's upper beta, where the gain is designed
 MIN_LAG_MS = 0.5  # a lag found as 0 is the fit's floor, not a perfect valve
 MAX_DELAY = 2.0  # periods (controller.measurement_delay's upper bound)
-NOISE_SHARE = 0.35  # of the valve's torque step per period, for the speed noise's 1 sigma (campaign-tuned)
+NOISE_SHARE = 0.3  # of the valve's torque step per period, for the speed noise's 1 sigma (campaign-tuned: 0.35 held the duty at a limit in 0.12 of the cycles on the 1 N m/ms valve's 30 m/s low-mu stop, 0.25 cost the noisy sensor's 0.25 peak 0.975 -> 0.970)
 MIN_FILTER = 0.01  # the slip filter's lowest factor (a time constant of 100 periods)
 
 
