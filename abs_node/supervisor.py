@@ -159,6 +159,7 @@ class Supervisor:
         self.cfg = cfg
         s = cfg.supervisor
         self.max_acc = s.max_wheel_accel_mps2
+        self.period_s = cfg.dt
         self.spread = s.max_wheel_spread
         self.acc_range = s.accel_range_g
         self.overrun = s.overrun_cycles
@@ -291,8 +292,14 @@ class Supervisor:
         if m.fresh:
             n = self.n
             if st.wheel_seen:
+                # two readings of a periodic sender are at least its period apart in its own
+                # time, however close they arrive: a sender catching up (the emulated guest's
+                # plant, seconds late), a gateway or a serial adapter delivers frames back to
+                # back, and a locking wheel's fall per period at their arrival spacing (down to
+                # a quarter period) is over the limit
+                dt_read = max(dt, self.period_s)
                 for i in range(n):
-                    if abs(rim[i] - st.wheel_last[i]) / dt > self.max_acc:
+                    if abs(rim[i] - st.wheel_last[i]) / dt_read > self.max_acc:
                         self.trip(st, "WHEEL_SPEED_IMPLAUSIBLE", now_ns, 1 << i)
             st.wheel_last = list(rim)
             st.wheel_seen = True

@@ -26,10 +26,11 @@ class Rig:
         self.k = 0
         self.omega = 50.0
 
-    def cycle(self, *, omega=None, accel=-0.3, pedal=1, pressure=None, noise=True, skip=(), link=Link(), **flags):
+    def cycle(self, *, omega=None, accel=-0.3, pedal=1, pressure=None, noise=True, skip=(), link=Link(), at=None, **flags):
         """One period. ``omega`` None: a healthy noisy reading about self.omega; ``noise``
-        False: ``accel`` exactly as given (a noise-free accelerometer)."""
-        now = self.k * P
+        False: ``accel`` exactly as given (a noise-free accelerometer); ``at``: the frames'
+        arrival time in ns (default: k periods)."""
+        now = self.k * P if at is None else at
         w = self.omega + 0.01 * (self.k % 5) if omega is None else omega  # a healthy sensor's readings differ
         p = 50.0 * pedal if pressure is None else pressure
         a = accel + 0.0001 * (self.k % 7) if noise else accel
@@ -116,6 +117,22 @@ def test_implausible_wheel_step(contract):
     r.cycle()
     r.cycle()
     st = r.cycle(omega=80.0)  # +30 rad/s in 5 ms: 1800 m/s^2 at the rim
+    assert (st.fault, st.fault_wheel) == ("WHEEL_SPEED_IMPLAUSIBLE", 1)
+
+
+def test_a_burst_of_a_locking_wheels_readings_is_not_implausible(contract):
+    """Readings a period apart in the sender's time that arrive back to back (a sender
+    catching up, a serial adapter): a wheel falling at 420 m/s^2 at the rim (the emulator's
+    wheel locking on the wet drum) is plausible however close its frames come; a step of
+    1800 m/s^2 over a period still trips."""
+    r = Rig(contract)
+    r.cycle()
+    r.cycle()
+    t0 = r.k * P
+    for j in range(4):  # 7 rad/s (2.1 m/s at the rim) per period, 0.1 ms apart
+        st = r.cycle(omega=50.0 - 7.0 * (j + 1), at=t0 + j * 100_000)
+        assert st.state == "READY", (j, st.fault)
+    st = r.cycle(omega=22.0 + 30.0, at=t0 + 4 * 100_000)
     assert (st.fault, st.fault_wheel) == ("WHEEL_SPEED_IMPLAUSIBLE", 1)
 
 
