@@ -19,7 +19,10 @@ Actuator prefilter (Eqs. 20, 21) for the configured actuator model:
 Saturation: the commanded torque stays within [0, Tb_max] (what the pedal,
 or the pump in antispin, can supply) and the duty within [-1, 1]; w is then
 recomputed from the torque really commanded (anti-windup), so the minor loop
-never integrates what the actuator could not do.
+never integrates what the actuator could not do. That torque is taken as the
+slip reading sees it: delayed by the reading's delay and low-passed by the
+controller's slip filter, so the minor loop's difference of filtered slips
+meets the torque that made it.
 
 Baselines on the same inputs and outputs: zeroth-order sliding mode, sliding
 mode with the minor loop, boundary-layer sliding mode (the paper's steps
@@ -52,6 +55,7 @@ class WheelControlState:
     v_prev: float = 0.0  # the first-difference output before the lag prefilter (integrator_lag)
     u: float = 0.0  # last valve command
     avg_hist: list[float] = field(default_factory=list)  # model torque averaged over recent periods, newest first
+    acted_f: float = 0.0  # the torque that acted, delayed and low-passed as the slip reading is, N m
     phase: int = 0  # rule-based phase
     omega_prev: float = 0.0  # rule-based: wheel speed of the last cycle
     lam_f: float = 0.0  # filtered slip (controller.slip_filter)
@@ -81,6 +85,7 @@ class LawInput:
     supply_bar: float = 0.0  # what the pedal (or the pump) supplies, bar
     brake_gain: float = 1.0  # the wheel's brake torque per bar, N m/bar
     dt_sample: float = 0.0  # time since the previous sample (trigger frame), s; 0: dt
+    filter_alpha: float = 1.0  # the slip filter's factor this cycle (1: unfiltered)
 
 
 class Law(Protocol):
@@ -136,7 +141,8 @@ class SlipLaw:
        acted during the last period (``w_eff``): the commanded torque for the
        ``integrator`` model (exactly Eq. 10b), the period's average for the
        ``integrator_ramp`` and ``integrator_lag`` models, always after
-       saturation (anti-windup);
+       saturation (anti-windup), delayed as the slip reading is and, for the
+       modelled valves, low-passed by the slip filter's factor;
     2. Tbc(k) = -(x/b3_hat) w(k) (Eq. 10a / 18a);
     3. the duty that takes the model torque to Tbc(k) by the end of the period
        (Eqs. 20-21: the first difference for the integrators, the exact
@@ -165,9 +171,10 @@ class SlipLaw:
             model=c.actuator.model,
             lag_ms=c.actuator.lag_ms,
             dt=cfg.dt,
-            measurement_delay=c.total_delay,
+            measurement_delay=c.measurement_delay,
             edges_per_rev=c.wheel_edges_per_rev,
             rebuild_share=c.rebuild_share,
+            slip_filter=c.slip_filter,
         )
 
     @classmethod
@@ -191,6 +198,7 @@ class SlipLaw:
         measurement_delay: float,
         edges_per_rev: int,
         rebuild_share: float = 0.0,
+        slip_filter: float = 1.0,
     ) -> None:
         self.law = law
         self.relay = law == "smc"
@@ -205,6 +213,9 @@ class SlipLaw:
         self.lag_end = self.tau * (1.0 - self.p)  # integral of the lag's response over a period, per unit step
         self.lag_avg = self.tau * (1.0 - self.lag_end / dt)
         self.d = measurement_delay
+        # the anti-windup low-passes its torque as the controller does the slip (the paper's
+        # loop, the integrator model, has neither delay nor filter)
+        self.alpha = 1.0 if model == "integrator" else slip_filter
         self.teeth = edges_per_rev
         self.rebuild = rebuild_share if law == "robust" else 0.0
 
@@ -220,7 +231,7 @@ class SlipLaw:
         if inp.new_edge or st.held >= MAX_HOLD:
             x = gain_x(st.mode, inp.x1, inp.x2, inp.lam)
             d = self.measurement_delay(inp.x2, inp.dt)
-            u = self.step(st, inp.lam, inp.target, x, inp.tb_max, inp.dt, d, since, inp.x1 * inp.radius_m)
+            u = self.step(st, inp.lam, inp.target, x, inp.tb_max, inp.dt, d, since, inp.x1 * inp.radius_m, inp.filter_alpha)
             st.held = 0
             st.held_s = 0.0
             return u
@@ -233,8 +244,9 @@ class SlipLaw:
             # here let such a wheel lock between edges. Keep releasing. (Near the target the
             # hold stays: a slow wheel at a deep target sees few edges, and releasing on
             # through them made its slip swing.)
-            return self.continue_release(st, inp.tb_max, inp.dt, gain_x(st.mode, inp.x1, inp.x2, inp.lam), self.measurement_delay(inp.x2, inp.dt))
-        return self.hold(st)
+            return self.continue_release(st, inp.tb_max, inp.dt, gain_x(st.mode, inp.x1, inp.x2, inp.lam), self.measurement_delay(inp.x2, inp.dt),
+                                         inp.filter_alpha)
+        return self.hold(st, self.measurement_delay(inp.x2, inp.dt), inp.filter_alpha)
 
     def start(self, st: WheelControlState, mode: int, lam: float, x: float, tb_now: float) -> None:
         """Bumpless start with the law's gain factor ``x`` given."""
@@ -244,6 +256,7 @@ class SlipLaw:
         st.lam_f = lam
         st.tbc = tb_now
         st.avg_hist = [tb_now] * 4
+        st.acted_f = tb_now
         st.w = -self.b3_hat * tb_now / max(x, 1e-3)
         st.v_prev = 0.0  # solenoid opening of the lag model (passive valves: apply side open)
         st.u = 0.0
@@ -253,8 +266,8 @@ class SlipLaw:
         st.rebuilding = False
 
     def measurement_delay(self, omega: float, dt: float) -> float:
-        """Periods the slip measurement trails its sample: the configured base plus half
-        a tooth interval when the sensor's teeth count is known (capped at 3)."""
+        """Periods the slip reading trails its sample before the slip filter: the configured
+        base plus half a tooth interval when the sensor's teeth count is known (capped at 3)."""
         if self.model == "integrator":
             return 0.0
         d = self.d
@@ -262,10 +275,12 @@ class SlipLaw:
             d += math.pi / (self.teeth * max(omega, 1e-3) * dt)
         return min(d, 3.0)
 
-    def hold(self, st: WheelControlState) -> float:
-        """A period without a new slip sample: hold the valves, the model torque stays."""
+    def hold(self, st: WheelControlState, d: float = 0.0, alpha: float | None = None) -> float:
+        """A period without a new slip sample: hold the valves, the model torque stays (and
+        the filtered torque follows the slip filter, which took the repeated reading)."""
         st.avg_hist.insert(0, st.tbc)
         del st.avg_hist[4:]
+        self._filter_acted(st, d, alpha)
         st.u = 0.0
         return 0.0
 
@@ -280,10 +295,12 @@ class SlipLaw:
         d: float = 0.0,
         dt_sample: float | None = None,
         v_mps: float = 0.0,
+        alpha: float | None = None,
     ) -> float:
         """One control step. ``dt`` is the period the duty will act for; ``dt_sample``
         the time since the last slip sample used (dt unless periods were held); ``v_mps``
-        the vehicle's estimated speed (the rebuild acts only above REBUILD_MIN_SPEED_MPS)."""
+        the vehicle's estimated speed (the rebuild acts only above REBUILD_MIN_SPEED_MPS);
+        ``alpha`` the slip filter's factor this cycle (None: the configured one)."""
         e = lam - lam_t
         ds = (lam - st.lam) / (dt_sample or dt)
         if self.law == "robust":
@@ -305,7 +322,7 @@ class SlipLaw:
             u = sat((tbc - tb0) / (ga * dt), -1.0, 1.0)
         if self.rebuild > 0.0 and self._rebuild(st, lam, lam_t, tb_max, dt_sample or dt, v_mps):
             u = 1.0
-        self._advance(st, u, tb_max, dt, x, d)
+        self._advance(st, u, tb_max, dt, x, d, alpha)
         st.lam = lam
         return u
 
@@ -337,14 +354,30 @@ class SlipLaw:
                 st.settled_s = 0.0
         return st.rebuilding
 
-    def continue_release(self, st: WheelControlState, tb_max: float, dt: float, x: float, d: float) -> float:
+    def continue_release(self, st: WheelControlState, tb_max: float, dt: float, x: float, d: float, alpha: float | None = None) -> float:
         """A period without a new slip sample in which the last release goes on: the
         torque model advances by it (and w with it, as after a step)."""
         u = st.u
-        self._advance(st, u, tb_max, dt, max(x, 1e-3), d)
+        self._advance(st, u, tb_max, dt, max(x, 1e-3), d, alpha)
         return u
 
-    def _advance(self, st: WheelControlState, u: float, tb_max: float, dt: float, x: float, d: float) -> None:
+    def _filter_acted(self, st: WheelControlState, d: float, alpha: float | None) -> float:
+        """The torque the slip reading's change answers to: the model's torque history
+        ``d`` periods back (the reading's delay), low-passed by the slip filter's own factor.
+        (Taking the filter for a further delay of its mean lag, (1 - alpha)/alpha periods,
+        left the minor loop marginal: below alpha 0.3 the duty swung between its limits.)"""
+        hist = st.avg_hist
+        m = int(d)
+        f = d - m
+        if m >= len(hist) - 1:
+            acted = hist[-1]
+        else:
+            acted = (1.0 - f) * hist[m] + f * hist[m + 1]
+        a = self.alpha if alpha is None else alpha
+        st.acted_f = acted if a >= 1.0 else st.acted_f + a * (acted - st.acted_f)
+        return st.acted_f
+
+    def _advance(self, st: WheelControlState, u: float, tb_max: float, dt: float, x: float, d: float, alpha: float | None = None) -> None:
         """The torque model over a period at duty ``u``, and w(k) from the torque it says acted."""
         ga = self.ga_hat
         tb0 = st.tbc
@@ -360,17 +393,12 @@ class SlipLaw:
         avg = sat(avg, 0.0, tb_max)
         st.tbc = tb1
         # anti-windup: w(k) as the torque that (by the model) acted between this slip
-        # measurement and the next, which trail the sampling instants by d periods
+        # reading and the next, which trail the sampling instants by d periods and the
+        # slip filter's low pass
         hist = st.avg_hist
         hist.insert(0, avg)
         del hist[4:]
-        m = int(d)
-        f = d - m
-        if m >= len(hist) - 1:
-            acted = hist[-1]
-        else:
-            acted = (1.0 - f) * hist[m] + f * hist[m + 1]
-        st.w = -(self.b3_hat / x) * acted
+        st.w = -(self.b3_hat / x) * self._filter_acted(st, d, alpha)
         st.u = u
 
 

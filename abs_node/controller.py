@@ -96,6 +96,7 @@ class WheelController:
         x1 = v / self.radius
         x2 = m.omega[i]
         lam = lam_raw = slip_braking(x1, x2)
+        a = 1.0
         if m.fresh and self.alpha < 1.0 and (self.law is None or self.law.filtered):
             a = self.alpha
             if self.filter_speed is not None and v > self.filter_speed:
@@ -144,7 +145,7 @@ class WheelController:
         if c.active:
             braking = c.mode == BRAKE
             inp = self.inp  # one LawInput per wheel, filled each cycle
-            inp.lam, inp.x1, inp.x2, inp.new_edge, inp.dt_sample = lam, x1, x2, new_edge, m.dt
+            inp.lam, inp.x1, inp.x2, inp.new_edge, inp.dt_sample, inp.filter_alpha = lam, x1, x2, new_edge, m.dt, a
             if braking and self.seeker is not None and m.fresh:
                 if v < self.seek_min_speed:  # too few tooth edges for a slope: the target holds
                     self.seeker.pause(self.seek, x2)

@@ -37,12 +37,11 @@ def error_sum(model: str, lag_ms: float, delay: float, beta: float, kv_dt: float
     ``model`` is the controller's actuator model; the plant always has the
     solenoid lag ``lag_ms`` (0: none) and a slip measurement ``delay`` periods
     late, low-passed by the controller's slip filter ``alpha`` (1: none) before the law
-    sees it; the law aligns its torque model with ``delay`` plus the filter's lag
-    (1 - alpha)/alpha periods, as it does on the rig. Returns inf if the response does
-    not settle."""
+    sees it; the law aligns its torque model with ``delay`` and low-passes it by ``alpha``,
+    as it does on the rig. Returns inf if the response does not settle."""
     if kv_dt >= eq13b_bound(min(max(beta, 0.01), 1.99)):
         return math.inf
-    law_delay = delay + (1.0 - alpha) / alpha
+    law_delay = delay if model != "integrator" else 0.0
     # the filter's pole and the law's integral action (about 1 - kv_dt per period) must settle too
     n_steps = min(N_STEPS + int(10.0 * (1.0 - alpha) / alpha + 7.0 / kv_dt), 6000)
     b3_hat, ga_hat = 1.4, 20.0  # only the ratios matter: beta scales the true plant
@@ -56,8 +55,9 @@ def error_sum(model: str, lag_ms: float, delay: float, beta: float, kv_dt: float
         model=model,
         lag_ms=max(lag_ms, 0.1),
         dt=dt,
-        measurement_delay=law_delay if model != "integrator" else 0.0,
+        measurement_delay=law_delay,
         edges_per_rev=0,
+        slip_filter=alpha,
     )
     x1, b3, ga = 60.0, b3_hat, beta * ga_hat * 1000.0
     tb0 = 800.0
@@ -79,7 +79,7 @@ def error_sum(model: str, lag_ms: float, delay: float, beta: float, kv_dt: float
     for k in range(n_steps):
         meas = (1 - f) * hist[-1 - d_int] + f * hist[-2 - d_int] if delay > 0 else lam
         lam_f += alpha * (meas - lam_f)
-        u = law.step(st, lam_f, -0.1, x1, 1e9, dt, law_delay if model != "integrator" else 0.0)
+        u = law.step(st, lam_f, -0.1, x1, 1e9, dt, law_delay)
         if model == "integrator" and tau <= 0:
             tb_new = tb + ga * dt * u
             avg = tb_new
@@ -112,6 +112,11 @@ def optimal_kv_dt(model: str, lag_ms: float, delay: float, beta: float, dt: floa
     def cost(k: float) -> float:
         return error_sum(model, lag_ms, delay, beta, round(k, 6), dt, alpha)
 
+    # the slip filter and the law's integral action make a second-order loop (without the
+    # delay: z^2 - (2 - alpha - k alpha) z + (1 - alpha), k = kv*dt), damped 0.5 or more only
+    # for k/(1 + k)^2 <= alpha; the error sum alone takes lightly damped gains, and a slow
+    # valve's saturation turns their swing into a limit cycle
+    grid = [k for k in grid if k / (1.0 + k) ** 2 <= alpha] or grid[:1]
     i = min(range(len(grid)), key=lambda j: cost(grid[j]))
     lo, hi = grid[max(i - 1, 0)], grid[min(i + 1, len(grid) - 1)]
     g = (math.sqrt(5) - 1) / 2
@@ -124,13 +129,25 @@ def optimal_kv_dt(model: str, lag_ms: float, delay: float, beta: float, dt: floa
     return round(0.5 * (lo + hi), 4)
 
 
+def design_delay(cfg: AbsConfig) -> float:
+    """The slip reading's delay the gain is designed for, in periods: the configured one
+    plus the half tooth interval the law adds at the lowest speed it runs at
+    (activation.min_speed_mps, on the larger wheel), capped as the law caps it (3)."""
+    c = cfg.controller
+    d = c.measurement_delay
+    if c.wheel_edges_per_rev > 0 and cfg.activation.min_speed_mps > 0:
+        omega = cfg.activation.min_speed_mps / max(cfg.front.radius_m, cfg.rear.radius_m)
+        d += math.pi / (c.wheel_edges_per_rev * omega * cfg.dt)
+    return min(d, 3.0)
+
+
 def resolve_kv_dt(cfg: AbsConfig) -> float:
     """The law's kv * dt for ``cfg``: ``kv_dt: optimal`` resolved by ``optimal_kv_dt`` at
     the top of the beta range (a numeric value was checked against Eq. 13b at load)."""
     c = cfg.controller
     if c.kv_dt != "optimal":
         return float(c.kv_dt)
-    kv_dt = optimal_kv_dt(c.actuator.model, c.actuator.lag_ms, c.measurement_delay, c.beta_range[1], cfg.dt, c.slip_filter)
+    kv_dt = optimal_kv_dt(c.actuator.model, c.actuator.lag_ms, design_delay(cfg), c.beta_range[1], cfg.dt, c.slip_filter)
     try:
         check_kv_dt(kv_dt, c.beta_range[1], cfg.period_ms)
     except ValueError as exc:  # (the optimum lies inside the bound by construction)

@@ -93,15 +93,55 @@ def test_optimal_kv_for_modelled_loops_is_stable_and_smaller():
         assert np.isfinite(error_sum(model, 4.0, 1.5, 1.2, k, DT))
 
 
-def test_a_heavier_slip_filter_gets_a_smaller_gain_that_still_settles():
-    """The design models the slip filter itself (not as a pure delay): the gain falls with
-    the filter factor and the loop settles, where a pure-delay model finds no stable gain."""
-    ks = [optimal_kv_dt("integrator_ramp", 4.0, 0.5, 1.2, DT, a) for a in (0.5, 0.2, 0.05, 0.02)]
-    assert ks == sorted(ks, reverse=True) and ks[-1] > 0.002
-    for a, k in zip((0.5, 0.2, 0.05, 0.02), ks):
+def test_a_heavier_slip_filter_gets_a_gain_within_its_damping_bound_that_settles():
+    """The design models the slip filter itself, which the law's anti-windup low-passes its
+    torque by: the gain stays where the filter and the law's integral action are damped
+    0.5 or more (kv*dt/(1 + kv*dt)^2 <= alpha) and the loop settles."""
+    alphas = (0.5, 0.2, 0.05, 0.02)
+    ks = [optimal_kv_dt("integrator_ramp", 4.0, 0.5, 1.2, DT, a) for a in alphas]
+    for a, k in zip(alphas, ks):
+        assert 0.002 < k and k / (1 + k) ** 2 <= a * 1.001, (a, k)
         assert np.isfinite(error_sum("integrator_ramp", 4.0, 0.5, 1.2, k, DT, a))
-    # a filter of 0.05 as 19 periods of delay: nothing on the grid settles
-    assert optimal_kv_dt("integrator_ramp", 4.0, 0.5 + 19.0, 1.2, DT) <= 0.0025
+    assert ks[2] < ks[0] and ks[3] < ks[2]  # a filter of 0.05 or 0.02: the bound, below the light filter's optimum
+
+
+def _noisy_loop(alpha, sigma, as_delay=False, n=4000, seed=1):
+    """Share of cycles at a duty limit: the robust law (integrator_ramp model, half a
+    period of delay, slip filter ``alpha``, the designed gain) on the linear loop near its
+    target, the slip read with white noise ``sigma``, on a valve of 1 N m/ms. ``as_delay``:
+    the anti-windup takes the filter for a further delay of its mean lag instead."""
+    from abs_node.control import SlipLaw
+
+    kv_dt = optimal_kv_dt("integrator_ramp", 1.0, 0.5, 1.2, DT, alpha)
+    delay, filt = (0.5 + (1 - alpha) / alpha, 1.0) if as_delay else (0.5, alpha)
+    ctl = SlipLaw.from_params(law="robust", b3_hat=B3_HAT, ga_hat_nm_per_ms=1.0, kv=kv_dt / DT, smc_gain=1.0, boundary_layer=1.0,
+                              model="integrator_ramp", lag_ms=1.0, dt=DT, measurement_delay=delay, edges_per_rev=0, slip_filter=filt)
+    rng = np.random.default_rng(seed)
+    st = WheelControlState()
+    tb = 300.0
+    ctl.start(st, 0, -0.1, X1, tb)
+    d_eq = (B3_HAT / X1) * tb
+    lam, lam_f, prev_avg, u_out = -0.1, -0.1, tb, []
+    for _ in range(n):
+        lam_f += alpha * (lam + sigma * rng.standard_normal() - lam_f)
+        u = ctl.step(st, lam_f, -0.1, X1, 1e9, DT, min(delay, 3.0))
+        tb1 = tb + 1000.0 * DT * u  # the valve: 1 N m/ms
+        avg = 0.5 * (tb + tb1)
+        lam += DT * d_eq - DT * (B3_HAT / X1) * (0.5 * avg + 0.5 * prev_avg)  # half a period late
+        tb, prev_avg = tb1, avg
+        u_out.append(u)
+    return float(np.mean(np.abs(np.asarray(u_out[500:])) >= 0.999))
+
+
+def test_the_anti_windup_low_passes_its_torque_as_the_slip_is_filtered():
+    """A heavy slip filter on a slow valve: the law's anti-windup takes its torque through
+    the same filter, and the filtered noise holds the duty at a limit in at most half the
+    cycles it did when the filter was taken for a further delay of its mean lag (the
+    minor loop then near marginal: 0.19 -> 0.10 at alpha 0.2, 0.10 -> 0.04 at 0.3)."""
+    for alpha, sigma in ((0.2, 0.001), (0.3, 0.0005)):
+        filtered, as_delay = _noisy_loop(alpha, sigma), _noisy_loop(alpha, sigma, as_delay=True)
+        assert filtered <= 0.55 * as_delay, (alpha, filtered, as_delay)
+    assert _noisy_loop(0.1, 0.001) < 0.002
 
 
 def test_slip_filter_from_noise_and_valve_rate():

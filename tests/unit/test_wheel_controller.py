@@ -103,7 +103,7 @@ def test_the_resolved_gain_is_the_designs():
     cfg = load_abs()
     lw, kv_dt = make_law(cfg)
     assert kv_dt == resolve_kv_dt(cfg) and lw.kv == pytest.approx(kv_dt / cfg.dt)
-    assert 0.05 < kv_dt < 0.5  # 'optimal' for the modelled loop (0.128 with the shipped settings)
+    assert 0.05 < kv_dt < 0.5  # 'optimal' for the modelled loop (0.113 with the shipped settings)
 
 
 def test_bang_bang_applies_holds_and_releases_around_its_deadband():
