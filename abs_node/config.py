@@ -73,7 +73,7 @@ class ControllerConfig:
     boundary_layer: float = field(0.05, gt=0, le=1, doc="phi of the boundary-layer law (slip)")
     actuator: ActuatorModel = field(default_factory=ActuatorModel)
     measurement_delay: float = field(0.5, ge=0, le=2, doc="periods the slip measurement trails its sample (0.5: speed averaged over the last period); the minor loop aligns the modelled torque with it (not for the integrator model)")
-    slip_filter: float = field(0.5, gt=0, le=1, doc="first-order low-pass factor on the measured slip per period (1: none); its lag (1-a)/a periods is added to measurement_delay")
+    slip_filter: float = field(0.5, gt=0, le=1, doc="first-order low-pass factor on the measured slip per period (1: none); the minor loop low-passes its modelled torque by the same factor (not for the integrator model)")
     slip_filter_speed_mps: float | None = field(None, gt=0, le=100, doc="the vehicle speed slip_filter was sized at for the wheel-speed noise (identification: the speed it measured the noise at); above it the factor falls as this speed over the vehicle's, since a toothed wheel's edge-timing jitter makes the speed reading's noise grow with the speed (seen on the family's 30 m/s low-mu stop: the duty at a limit in 0.117 -> 0.070 of the cycles behind a 3 N m/ms valve, 0.106 -> 0.076 behind 0.3 N m/ms); none: a fixed factor")
     rebuild_share: float = field(0.5, ge=0, lt=1, doc="robust law, braking: once the slip has settled near its target, a fall below this share of it (the wheel under-braked: a grippier road) is rebuilt at full apply until the slip is back above it; the law alone raises the torque only by (x/b3_hat) kv e per period there, which a stiff tyre's rising side absorbs (only where the valve takes the pedal's torque within 0.3 s, above 5 m/s; 0: off, the paper's law)")
     hold_stale: bool = field(True, doc="hold the valves for a period whose wheel speed is a repeat (no new tooth edge), and step on the next fresh sample over the elapsed time")
@@ -81,12 +81,6 @@ class ControllerConfig:
     supply_bar: float = field(0.0, ge=0, le=400, doc="pump pressure available to the inlet valves in antispin (0: none)")
     peak_seeking: PeakSeekConfig = field(default_factory=PeakSeekConfig)
     rear_select_low: bool = field(False, doc="four channels (a car): one controller for the rear axle on the rear wheel that slips more, its command to both rear valves (production ABS's select-low: equal rear brake forces, the rear's side force kept on split mu); off: every wheel on its own, as the paper")
-
-    @property
-    def total_delay(self) -> float:
-        """Measurement delay in periods including the slip filter's lag."""
-        a = self.slip_filter
-        return self.measurement_delay + (1.0 - a) / a
 
     def __post_init__(self) -> None:
         lo, hi = self.beta_range
