@@ -38,7 +38,7 @@ def test_fig8_wet_concrete_four_wheels(tmp_path):
     for name, w in wheels.items():
         assert w["lock_events"] == 0, (name, w)
         assert w["control_start_s"] is not None, name
-        assert w["slip_rms_error"] < 0.05, (name, w["slip_rms_error"])  # measured 0.005-0.034
+        assert w["slip_rms_error"] < 0.05, (name, w["slip_rms_error"])  # measured 0.005-0.006 (0.005-0.034 before 82d77df)
     se = m["speed_estimate"]
     assert se["max_abs_error_mps"] < 0.5, se
 
