@@ -41,6 +41,7 @@ BRAKE = 0
 SPIN = 1
 MAX_HOLD = 3  # periods a stale wheel speed may hold the valves before the law steps anyway
 COLLAPSE_MARGIN = 0.1  # slip beyond the target (at least half the target more) at which a release goes on between edges
+MAX_READING_DELAY = 3.0  # periods: the longest delay the minor loop aligns its torque model with
 
 
 @dataclass
@@ -86,6 +87,17 @@ class LawInput:
     brake_gain: float = 1.0  # the wheel's brake torque per bar, N m/bar
     dt_sample: float = 0.0  # time since the previous sample (trigger frame), s; 0: dt
     filter_alpha: float = 1.0  # the slip filter's factor this cycle (1: unfiltered)
+    target_centre: float = 0.0  # the target without the peak seeker's dither (0: the target)
+
+
+def reading_delay(base: float, edges_per_rev: int, omega: float, dt: float) -> float:
+    """Periods a slip reading trails its sample: ``base`` plus, for a toothed wheel of
+    ``edges_per_rev`` edges a revolution (0: unknown), half its tooth interval at the
+    wheel's ``omega`` rad/s over the period ``dt`` s; capped at MAX_READING_DELAY."""
+    d = base
+    if edges_per_rev > 0:
+        d += math.pi / (edges_per_rev * max(omega, 1e-3) * dt)
+    return min(d, MAX_READING_DELAY)
 
 
 class Law(Protocol):
@@ -231,7 +243,8 @@ class SlipLaw:
         if inp.new_edge or st.held >= MAX_HOLD:
             x = gain_x(st.mode, inp.x1, inp.x2, inp.lam)
             d = self.measurement_delay(inp.x2, inp.dt)
-            u = self.step(st, inp.lam, inp.target, x, inp.tb_max, inp.dt, d, since, inp.x1 * inp.radius_m, inp.filter_alpha)
+            u = self.step(st, inp.lam, inp.target, x, inp.tb_max, inp.dt, d, since, inp.x1 * inp.radius_m, inp.filter_alpha,
+                          inp.target_centre or None)
             st.held = 0
             st.held_s = 0.0
             return u
@@ -266,14 +279,11 @@ class SlipLaw:
         st.rebuilding = False
 
     def measurement_delay(self, omega: float, dt: float) -> float:
-        """Periods the slip reading trails its sample before the slip filter: the configured
-        base plus half a tooth interval when the sensor's teeth count is known (capped at 3)."""
+        """Periods the slip reading trails its sample before the slip filter (none for the
+        integrator model, the paper's loop): ``reading_delay``."""
         if self.model == "integrator":
             return 0.0
-        d = self.d
-        if self.teeth > 0:
-            d += math.pi / (self.teeth * max(omega, 1e-3) * dt)
-        return min(d, 3.0)
+        return reading_delay(self.d, self.teeth, omega, dt)
 
     def hold(self, st: WheelControlState, d: float = 0.0, alpha: float | None = None) -> float:
         """A period without a new slip sample: hold the valves, the model torque stays (and
@@ -296,11 +306,13 @@ class SlipLaw:
         dt_sample: float | None = None,
         v_mps: float = 0.0,
         alpha: float | None = None,
+        lam_c: float | None = None,
     ) -> float:
         """One control step. ``dt`` is the period the duty will act for; ``dt_sample``
         the time since the last slip sample used (dt unless periods were held); ``v_mps``
         the vehicle's estimated speed (the rebuild acts only above REBUILD_MIN_SPEED_MPS);
-        ``alpha`` the slip filter's factor this cycle (None: the configured one)."""
+        ``alpha`` the slip filter's factor this cycle (None: the configured one); ``lam_c``
+        the target's centre, without the peak seeker's dither (None: ``lam_t``)."""
         e = lam - lam_t
         ds = (lam - st.lam) / (dt_sample or dt)
         if self.law == "robust":
@@ -320,7 +332,7 @@ class SlipLaw:
             u = sat(need / (dt - self.lag_end), -1.0, 1.0)
         else:
             u = sat((tbc - tb0) / (ga * dt), -1.0, 1.0)
-        if self.rebuild > 0.0 and self._rebuild(st, lam, lam_t, tb_max, dt_sample or dt, v_mps):
+        if self.rebuild > 0.0 and self._rebuild(st, lam, lam_t if lam_c is None else lam_c, tb_max, dt_sample or dt, v_mps):
             u = 1.0
         self._advance(st, u, tb_max, dt, x, d, alpha)
         st.lam = lam
@@ -329,7 +341,9 @@ class SlipLaw:
     def _rebuild(self, st: WheelControlState, lam: float, lam_t: float, tb_max: float, dt: float, v_mps: float) -> bool:
         """Whether this step is a full-apply rebuild: the slip, settled near the target for
         REBUILD_SETTLED_S, fell below rebuild_share of it (a grippier road), until it is back
-        above that share. There the law's torque rises only by (x/b3_hat) kv e per period,
+        above that share. ``lam_t`` is the target's centre: the slip follows the peak
+        seeker's dither a little late, and measured against the dithered target it left
+        the band at every swing, the settling lost just before a jump. There the law's torque rises only by (x/b3_hat) kv e per period,
         which a stiff tyre's rising side absorbs (seen: 130 ms back to the target after a
         wet-to-dry step). Only where the valve takes the pedal's torque within
         REBUILD_REACH_S (a slower one would rebuild for the whole stop: a relay), above

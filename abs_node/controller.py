@@ -154,6 +154,7 @@ class WheelController:
                         self.seek, -lam_raw, wp.brake_gain_nm_per_bar * m.pressure_bar[i], x2, m.dt or dt, c.u, wp.brake_gain_nm_per_bar * m.master_bar, -lam
                     )
             inp.target = self.braking_target if braking else wp.spin_target_slip
+            inp.target_centre = -self.seek.lam_c if braking and self.seeker is not None else 0.0
             inp.supply_bar = m.master_bar if braking else self.supply_bar
             inp.tb_max = wp.brake_gain_nm_per_bar * inp.supply_bar
             inp.pressure_bar = m.pressure_bar[i]

@@ -93,7 +93,9 @@ def test_a_slow_valve_gets_a_slip_filter_and_a_gain_for_it(tmp_path):
     # sized at the drum's speed there (40 mph); above it the controller filters harder
     assert frag["controller"]["slip_filter_speed_mps"] == pytest.approx(17.88, abs=0.1)
     built = cfgmod.build(type(cfg), cfgmod.deep_merge(cfgmod.to_dict(cfg), frag), "fragment")
-    assert 0.002 < resolve_kv_dt(built) < 0.05  # the design's gain for that filtered loop
+    # the design's gain for that filtered loop, within the filter's damping bound (0.0511)
+    kv = resolve_kv_dt(built)
+    assert 0.002 < kv < 0.1 and kv / (1.0 + kv) ** 2 <= a, (kv, a)
 
 
 def test_identify_command(tmp_path):
