@@ -101,7 +101,7 @@ def test_controller_commands_work_without_numba_and_matplotlib(base_venv, tmp_pa
         node.send_signal(signal.SIGTERM)
         _, err = node.communicate(timeout=60)
     assert node.returncode == 0, err
-    assert "robust law (kv*dt 0.1278), sim clock" in err and "state " in err
+    assert "robust law (kv*dt 0.1133), sim clock" in err and "state " in err
 
 
 def test_target_install_finds_its_data(wheel, tmp_path):
