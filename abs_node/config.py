@@ -40,7 +40,7 @@ class PeakSeekConfig:
     """The target slip found on the road: extremum seeking on the tyre's force (abs_node.peakseek)."""
 
     enabled: bool = field(False, doc="move each wheel's braking target slip towards the tyre's force peak while the wheel is controlled (the paper's experiments hold a fixed target: off)")
-    dither: float = field(0.08, ge=0, le=0.5, doc="amplitude of the sine added to the target, as a share of the target (a tyre's curve scales with its peak slip), so the slope is always measurable")
+    dither: float = field(0.08, ge=0, le=0.5, doc="the largest amplitude of the sine added to the target, as a share of the target (a tyre's curve scales with its peak slip), so the slope is always measurable; shrunk where it would take more than DITHER_SHARE (0.35) of the slowest valve's torque rate, and where that leaves less than DITHER_SHARE of this amplitude the valve counts as slow: no dither, no seeking (abs_node.peakseek)")
     dither_hz: float = field(5.0, gt=0, le=50, doc="the dither's frequency")
     window_ms: float = field(100.0, gt=0, le=2000, doc="time constant of the averages the force/slip slope is estimated from")
     rate_per_s: float = field(0.5, gt=0, le=10, doc="fastest change of the target slip, per second")
