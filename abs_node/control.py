@@ -225,9 +225,7 @@ class SlipLaw:
         self.lag_end = self.tau * (1.0 - self.p)  # integral of the lag's response over a period, per unit step
         self.lag_avg = self.tau * (1.0 - self.lag_end / dt)
         self.d = measurement_delay
-        # the anti-windup low-passes its torque as the controller does the slip (the paper's
-        # loop, the integrator model, has neither delay nor filter)
-        self.alpha = 1.0 if model == "integrator" else slip_filter
+        self.alpha = slip_filter  # the anti-windup low-passes its torque as the controller does the slip
         self.teeth = edges_per_rev
         self.rebuild = rebuild_share if law == "robust" else 0.0
 
@@ -387,7 +385,9 @@ class SlipLaw:
             acted = hist[-1]
         else:
             acted = (1.0 - f) * hist[m] + f * hist[m + 1]
-        a = self.alpha if alpha is None else alpha
+        # the paper's loop (the integrator model: exactly Eq. 10b) has neither delay nor filter,
+        # whatever factor the controller filters the slip by this cycle
+        a = 1.0 if self.model == "integrator" else self.alpha if alpha is None else alpha
         st.acted_f = acted if a >= 1.0 else st.acted_f + a * (acted - st.acted_f)
         return st.acted_f
 

@@ -24,7 +24,7 @@ import numpy as np
 from abs_common.errors import ConfigError
 
 from .config import AbsConfig
-from .control import MAX_READING_DELAY, SlipLaw, WheelControlState, reading_delay
+from .control import SlipLaw, WheelControlState, reading_delay
 from .stability import check_kv_dt, eq13b_bound, eq15_kv_dt
 
 N_STEPS = 160
@@ -134,10 +134,8 @@ def design_delay(cfg: AbsConfig) -> float:
     plus the half tooth interval the law adds at the lowest speed it runs at
     (activation.min_speed_mps, on the larger wheel), capped as the law caps it (3)."""
     c = cfg.controller
-    if cfg.activation.min_speed_mps <= 0:
-        return min(c.measurement_delay, MAX_READING_DELAY)
     omega = cfg.activation.min_speed_mps / max(cfg.front.radius_m, cfg.rear.radius_m)
-    return reading_delay(c.measurement_delay, c.wheel_edges_per_rev, omega, cfg.dt)
+    return reading_delay(c.measurement_delay, c.wheel_edges_per_rev if omega > 0 else 0, omega, cfg.dt)
 
 
 def resolve_kv_dt(cfg: AbsConfig) -> float:

@@ -144,6 +144,20 @@ def test_the_anti_windup_low_passes_its_torque_as_the_slip_is_filtered():
     assert _noisy_loop(0.1, 0.001) < 0.002
 
 
+def test_the_papers_loop_never_low_passes_its_torque():
+    """The integrator model is Eq. 10b exactly: w(k-1) from the torque commanded, however the
+    controller filters the slip this cycle (the factor it passes was once applied: 850 N m
+    where 900 had been commanded)."""
+    from abs_node.control import SlipLaw
+
+    law = SlipLaw.from_params(law="robust", b3_hat=B3_HAT, ga_hat_nm_per_ms=20.0, kv=20.0, smc_gain=1.0, boundary_layer=1.0,
+                              model="integrator", lag_ms=4.0, dt=DT, measurement_delay=0.5, edges_per_rev=0, slip_filter=0.5)
+    st = WheelControlState()
+    law.start(st, 0, -0.1, X1, 800.0)
+    law.step(st, -0.05, -0.1, X1, 1e9, DT, 0.0, None, 0.0, 0.5)
+    assert st.acted_f == st.tbc > 800.0
+
+
 def test_slip_filter_from_noise_and_valve_rate():
     from abs_node.identify import NOISE_SHARE, slip_filter
 
