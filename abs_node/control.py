@@ -339,11 +339,11 @@ class SlipLaw:
     def _rebuild(self, st: WheelControlState, lam: float, lam_t: float, tb_max: float, dt: float, v_mps: float) -> bool:
         """Whether this step is a full-apply rebuild: the slip, settled near the target for
         REBUILD_SETTLED_S, fell below rebuild_share of it (a grippier road), until it is back
-        above that share. ``lam_t`` is the target's centre: the slip follows the peak
-        seeker's dither a little late, and measured against the dithered target it left
-        the band at every swing, the settling lost just before a jump. There the law's torque rises only by (x/b3_hat) kv e per period,
+        above that share. There the law's torque rises only by (x/b3_hat) kv e per period,
         which a stiff tyre's rising side absorbs (seen: 130 ms back to the target after a
-        wet-to-dry step). Only where the valve takes the pedal's torque within
+        wet-to-dry step). ``lam_t`` is the target's centre: the slip follows the peak
+        seeker's dither a little late, and measured against the dithered target it left
+        the band at every swing, the settling lost just before a jump. Only where the valve takes the pedal's torque within
         REBUILD_REACH_S (a slower one would rebuild for the whole stop: a relay), above
         REBUILD_MIN_SPEED_MPS (below it a wheel's few tooth edges per period make its slip
         reading coarse), and not after the slip swung past the target (a sharp peak:
