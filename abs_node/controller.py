@@ -68,6 +68,7 @@ class WheelController:
         self.seek = SeekState()
         self.seek_min_speed = ps.min_speed_mps
         self.braking_target = wheel.target_slip  # the seeker's, while it runs
+        self.law_target = wheel.target_slip  # what the law held last (the seeker's with its low-speed margin)
 
     @property
     def active(self) -> bool:
@@ -154,7 +155,11 @@ class WheelController:
                         self.seek, -lam_raw, wp.brake_gain_nm_per_bar * m.pressure_bar[i], x2, m.dt or dt, c.u, wp.brake_gain_nm_per_bar * m.master_bar, -lam
                     )
             inp.target = self.braking_target if braking else wp.spin_target_slip
-            inp.target_centre = -self.seek.lam_c if braking and self.seeker is not None else 0.0
+            inp.target_centre = 0.0
+            if braking and self.seeker is not None:  # below a peak the seeker found, a margin at low speed
+                inp.target = -self.seeker.with_margin(self.seek, -inp.target, v)
+                inp.target_centre = -self.seeker.with_margin(self.seek, self.seek.lam_c, v)
+            self.law_target = inp.target
             inp.supply_bar = m.master_bar if braking else self.supply_bar
             inp.tb_max = wp.brake_gain_nm_per_bar * inp.supply_bar
             inp.pressure_bar = m.pressure_bar[i]
@@ -165,4 +170,4 @@ class WheelController:
 
     def target(self) -> float:
         """The target slip of the wheel's mode (for ABS_DIAG)."""
-        return self.wheel.spin_target_slip if self.st.mode == SPIN else self.braking_target
+        return self.wheel.spin_target_slip if self.st.mode == SPIN else self.law_target if self.st.active else self.braking_target

@@ -49,6 +49,15 @@ controlled, this seeker moves its target towards the peak:
   the curve: seen lowering the target to the range's floor on a 1 N m/ms valve; the
   pedal's torque, not the present one, which is small on ice for any valve. Nor is it
   for a relay law, whose duty is at a limit by design.)
+- once the target's centre is below the configured target (the road's peak lies at or
+  below it, and beyond such a peak the curve falls away), the law holds it less
+  ``low_speed_margin_mps`` over the vehicle's speed (``with_margin``, at most half of it):
+  the slip reading's error is about a fixed speed (the estimate's; the wheel reading's lag
+  behind the estimate, longer as the tooth edges thin out), a share of the slip that grows
+  as the speed falls. (Seen: a light wheel on a 0.05 peak held at its 0.039 target read
+  0.008 of slip too little at 2.5 m/s, past the peak into a lock. A margin everywhere cost
+  the slow valves' stops 0.004-0.012, their slip on the curve's rising side; one scaled by
+  the deceleration did not stop the locks.)
 
 A pure step function of explicit inputs and the step's dt, like the laws.
 """
@@ -138,6 +147,17 @@ class PeakSeeker:
         the averages start afresh once control resumes."""
         st.omega_prev, st.started, st.since, st.dt_prev = omega, False, 0.0, 0.0
         st.jump_n = 0  # the probe's own release and reapply are no surface
+
+    def with_margin(self, st: SeekState, target_mag: float, v_mps: float) -> float:
+        """``target_mag`` as the law should hold it at the estimated vehicle speed ``v_mps``:
+        where this seeker has brought the target's centre below the configured target (the
+        road's peak lies at or below it), less ``low_speed_margin_mps`` over the speed (at
+        most half of it); the slip reading's error in m/s is a growing share of the slip as
+        the speed falls, and on the far side of such a peak the curve falls away."""
+        m = self.cfg.low_speed_margin_mps
+        if m <= 0.0 or st.lam_c >= st.lam_0:
+            return target_mag
+        return target_mag * max(0.5, 1.0 - m / (max(v_mps, 0.1) * max(target_mag, 1e-3)))
 
     def target(self, st: SeekState) -> float:
         """This step's target slip magnitude: the centre plus the dither."""

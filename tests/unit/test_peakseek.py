@@ -9,7 +9,9 @@ import math
 import numpy as np
 import pytest
 
-from abs_node.config import PeakSeekConfig
+from abs_node.config import PeakSeekConfig, load_abs
+from abs_node.controller import WheelController, make_law
+from abs_node.inputs import Measurements
 from abs_node.peakseek import PeakSeeker, SeekState
 from plant_node.tyre import peak_surface
 
@@ -104,10 +106,6 @@ def test_dither_is_a_share_of_the_target():
 
 def test_the_target_holds_below_the_seekers_minimum_speed():
     # below peak_seeking.min_speed_mps the wheel gives too few tooth edges for a slope
-    from abs_node.config import load_abs
-    from abs_node.controller import WheelController, make_law
-    from abs_node.inputs import Measurements
-
     cfg = load_abs(None, {"controller": {"peak_seeking": {"enabled": True, "min_speed_mps": 5.0}}}, "test")
     lw, _ = make_law(cfg)
     w = WheelController(cfg, cfg.front, 0, lw)
@@ -277,3 +275,36 @@ def test_the_dither_takes_a_share_of_a_slow_valves_rate():
     # the configured one would take 0.7 of the rate: shrunk to the 0.35 share, half of it
     assert swing(need / 0.7) == (pytest.approx(0.5 * cfg.dither, rel=0.01), False)
     assert swing(need / 1.2) == (0.0, True)  # more than the whole rate: slow, no dither
+
+
+def test_below_a_peak_it_found_the_target_keeps_a_margin_that_grows_as_the_speed_falls():
+    """The slip reading's error is about a fixed speed, so once the seeker has lowered the
+    target (a peak at or below the configured one), the law holds it low_speed_margin_mps
+    over the speed below, at most half of it; a target the seeker has not lowered (a peak
+    beyond it: more slip is more force) keeps none."""
+    cfg = PeakSeekConfig(enabled=True, low_speed_margin_mps=0.03)
+    seeker, st = PeakSeeker(cfg, B3), SeekState()
+    seeker.start(st, 0.1, 50.0)
+    assert seeker.with_margin(st, 0.1, 3.0) == 0.1  # not lowered: no margin
+    st.lam_c = 0.04  # lowered, as by a runaway past a 0.05 peak
+    assert seeker.with_margin(st, 0.04, 15.0) == pytest.approx(0.04 - 0.002)
+    assert seeker.with_margin(st, 0.04, 3.0) == pytest.approx(0.04 - 0.01)
+    assert seeker.with_margin(st, 0.04, 1.0) == pytest.approx(0.02)  # at most half
+    off = PeakSeeker(PeakSeekConfig(enabled=True, low_speed_margin_mps=0.0), B3)
+    assert off.with_margin(st, 0.04, 3.0) == 0.04
+
+
+def test_the_margin_is_the_target_the_law_holds_and_reports():
+    """The wheel controller hands the law, and ABS_DIAG, the target with its margin."""
+    cfg = load_abs(None, {"controller": {"peak_seeking": {"enabled": True}}}, "test")
+    law, _ = make_law(cfg)
+    wc = WheelController(cfg, cfg.front, 0, law)
+    r = cfg.front.radius_m
+    v = 3.0
+    m = Measurements(True, True, cfg.dt, (v * 0.94 / r, v / r), (v * 0.94, v), -9.0, 0.0, True, (60.0, 40.0), 100.0)
+    wc.update(m, v, True)  # activates (slip 0.06 beyond half the 0.1 target)
+    assert wc.active
+    wc.seek.lam_c = 0.06  # the seeker lowered the target
+    wc.update(m, v, True)
+    assert wc.target() == pytest.approx(-wc.seeker.with_margin(wc.seek, -wc.braking_target, v))
+    assert abs(wc.target()) < abs(wc.braking_target) - 0.009
