@@ -111,6 +111,7 @@ class EstimatorConfig:
     probe_min_speed_mps: float = field(5.0, ge=0, doc="no probe below this speed (the stop is nearly over)")
     probe_max_s: float = field(1.0, gt=0, doc="a probe ends after this long even if the wheel did not roll free")
     free_rolling_bar: float = field(2.0, ge=0, doc="a wheel with less brake pressure is judged free rolling")
+    probe_free_share: float = field(0.05, gt=0, le=1, doc="a probed wheel measures the speed only once its pressure is also below this share of the pressure it was braked with as the probe began (where that was above free_rolling_bar): on a low-mu road a bar or two still hold a wheel at about 1 % slip (seen: the 0.1 N m/ms valve's probe at mu 0.08 measured at 1.7 bar, the wheel 0.19 m/s slow, the estimate 0.25 m/s low for the rest of the stop and the true slip past the peak into a lock at 2.7 m/s)")
     pressure_source: Literal["caliper", "master"] = field("caliper", doc="brake pressure per wheel from the caliper sensors, or the master cylinder's (cars without caliper sensors)")
 
 

@@ -11,7 +11,9 @@ honestly with the time spent on the accelerometer alone.
 During ABS control no wheel rolls free. On a long stop the uncertainty would grow
 past what the slip needs, so the estimator asks for a probe
 (``EstimatorState.probe``): the least-braked wheel, the rear, released until it
-rolls free, is a measurement again; the first one after a long integration also
+rolls free (spun up, and its pressure below ``probe_free_share`` of the one it was
+braked with: on a low-mu road a bar or two still hold a wheel at about 1 % slip), is a
+measurement again; the first one after a long integration also
 tells the bias (the drift over the time since the last). A probe is asked for only
 when the predicted error (2 sigma) reaches three quarters of the tolerance
 (``probe_tolerance`` of the speed, at least ``probe_floor_mps``) and the vehicle is fast enough for it to
@@ -50,6 +52,7 @@ class EstimatorState:
     probes: int = 0  # probes asked for in this run
     probe_free: int = 0  # consecutive samples the probed wheel has rolled free
     probe_spun: bool = False  # the probed wheel has spun up since its release
+    probe_p0: float = 0.0  # the probed wheel's pressure as the probe began, bar
     r_learned: float = 0.0  # the free wheels' measurement noise seen in the innovations, m^2/s^2
     rim_prev: tuple[float, ...] = (0.0, 0.0)  # per channel
     rim_acc: tuple[float, ...] = (0.0, 0.0)  # low-passed wheel rim accelerations, m/s^2
@@ -86,6 +89,7 @@ class SpeedEstimator:
         self.q_b = e.bias_drift_mps2**2  # per second (random-walk bias)
         self.p_bb0 = (e.initial_bias_g * G) ** 2
         self.free_bar = e.free_rolling_bar
+        self.probe_share = e.probe_free_share
         self.spread = cfg.supervisor.max_wheel_spread
         self.acc_alpha = 0.2
         self.bias_limit = 0.2 * G  # a learned bias beyond 0.2 g is not a bias
@@ -132,9 +136,11 @@ class SpeedEstimator:
         pw = self.probe_wheel
         if st.probe and ra[pw] - a > 0.3 * G:
             st.probe_spun = True  # the released wheel spins up towards the vehicle's speed
+        if st.probe and st.probe_s == 0.0:  # the probe's first cycle: the pressure it releases from
+            st.probe_p0 = pressure_bar[pw]
         free = [
             not controlled[i]
-            and pressure_bar[i] < self.free_bar
+            and pressure_bar[i] < (self._probe_free_bar(st) if st.probe and i == pw else self.free_bar)
             and abs(ra[i] - a) < 0.3 * G
             # a probed wheel has measured nothing before it has spun up (it still slips)
             and (not st.probe or i != pw or st.probe_spun)
@@ -208,6 +214,13 @@ class SpeedEstimator:
         ):
             st.probe, st.probe_s, st.probe_free, st.probe_spun = True, 0.0, 0, False
             st.probes += 1
+
+    def _probe_free_bar(self, st: EstimatorState) -> float:
+        """The pressure, bar, below which the probed wheel can roll free: free_rolling_bar, and
+        where it was braked with more than that, probe_free_share of that pressure (a low-mu
+        road's wheel slips about 1 % at a bar or two)."""
+        p0 = st.probe_p0
+        return min(self.free_bar, self.probe_share * p0) if p0 > self.free_bar else self.free_bar
 
     def _tolerance(self, v: float) -> float:
         return max(self.probe_tol * v, self.probe_floor)

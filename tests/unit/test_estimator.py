@@ -93,3 +93,35 @@ def test_a_long_stop_asks_for_a_probe_and_the_free_rear_wheel_corrects_speed_and
     assert probed_at is not None and st.probes == 1
     assert st.v == pytest.approx(v, abs=0.05)  # drift taken out
     assert st.bias == pytest.approx(bias, abs=0.005)  # and the bias, from the drift over the time since
+
+
+def test_a_probed_wheel_still_held_by_a_low_mu_roads_last_bars_measures_nothing():
+    """On a low-mu road a bar or two still hold a released wheel at about 1 % slip (a slow
+    valve's probe at mu 0.08: 1.7 bar, 0.19 m/s slow). The probed wheel, braked with 9 bar
+    as the probe began, measures the speed only once its pressure is below
+    probe_free_share of that."""
+    cfg = load_abs()
+    est, st = SpeedEstimator(cfg), EstimatorState()
+    bias = 0.02 * G
+    v = run(est, st, 100, 30.0, 0.0, bias)
+    k = 0
+    while not st.probe and k < 20000:  # braking on the accelerometer alone until a probe is asked for
+        k += 1
+        v = max(0.0, v - 0.8 * DT)
+        est.update(st, (0.9 * v, 0.9 * v), -0.8 + bias, (9.0, 9.0), (True, True), True, DT)
+    assert st.probe
+    err_before = st.v - v
+
+    def probe_cycles(n, rear_of, pressure):
+        nonlocal v
+        for _ in range(n):
+            v = max(0.0, v - 0.8 * DT)
+            est.update(st, (0.9 * v, rear_of(v)), -0.8 + bias, (9.0, pressure), (True, False), True, DT)
+
+    probe_cycles(1, lambda v: 0.9 * v, 9.0)  # the release begins from 9 bar
+    probe_cycles(8, lambda v: 0.9 * v + 0.09 * v * 0.5, 5.0)  # spinning up (past 0.3 g relative)
+    probe_cycles(20, lambda v: 0.99 * v, 1.7)  # 1 % slow, held by 1.7 bar: below free_rolling_bar
+    assert st.probe and st.v - v == pytest.approx(err_before, abs=0.02)  # not measured: it kept its drift
+    assert abs(st.v - 0.99 * v) > 0.05
+    probe_cycles(20, lambda v: v, 0.3)  # free below 5 % of 9 bar
+    assert not st.probe and st.v == pytest.approx(v, abs=0.03)
