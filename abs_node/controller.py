@@ -68,7 +68,6 @@ class WheelController:
         self.seek = SeekState()
         self.seek_min_speed = ps.min_speed_mps
         self.braking_target = wheel.target_slip  # the seeker's, while it runs
-        self.law_target = wheel.target_slip  # what the law held last (the seeker's with its low-speed margin)
 
     @property
     def active(self) -> bool:
@@ -159,7 +158,6 @@ class WheelController:
             if braking and self.seeker is not None:  # below a peak the seeker found, a margin at low speed
                 inp.target = -self.seeker.with_margin(self.seek, -inp.target, v)
                 inp.target_centre = -self.seeker.with_margin(self.seek, self.seek.lam_c, v)
-            self.law_target = inp.target
             inp.supply_bar = m.master_bar if braking else self.supply_bar
             inp.tb_max = wp.brake_gain_nm_per_bar * inp.supply_bar
             inp.pressure_bar = m.pressure_bar[i]
@@ -169,5 +167,6 @@ class WheelController:
         return lam, u
 
     def target(self) -> float:
-        """The target slip of the wheel's mode (for ABS_DIAG)."""
-        return self.wheel.spin_target_slip if self.st.mode == SPIN else self.law_target if self.st.active else self.braking_target
+        """The target slip of the wheel's mode (for ABS_DIAG): while braking under control, the
+        one the law held last (the seeker's, with its low-speed margin)."""
+        return self.wheel.spin_target_slip if self.st.mode == SPIN else self.inp.target if self.st.active else self.braking_target
