@@ -25,7 +25,10 @@ counted unchanged; this says which of the misses any law would have, by these es
   speed under which a wheel at the peak is down before the plant's fastest release acts
   (``down_speed``: past a mu drop, or past a sharp peak, taken as a drop from the peak's
   mu to the curve's at PAST_PEAK_SLIP), else the law's;
-- efficiency below 0.97 or below a baseline: the law's.
+- efficiency below 0.97: the actuator's on a mu rise inside the window where the
+  plant's full apply from the old peak's torque to the new bounds every law below 0.97
+  (``rise_bound``: the oracle is at the new peak at once, the valve takes its time),
+  else the law's; below a baseline: the law's.
 
 OUT holds the campaign's ``results.jsonl``, or its ``results.csv`` (the shipped
 ``docs/campaign`` is one): every row carries the constants its run used.
@@ -153,6 +156,63 @@ def drop_loss(p: PlantConfig, sc: dict[str, Any], speed: bool = False) -> float 
     return worst
 
 
+RISE_STEP_S = 1e-4  # s: the integration step of the full-apply ramp
+
+
+def apply_time_s(p: PlantConfig, w: Any, t_a: float, t_b: float) -> tuple[float, float]:
+    """The plant's full apply (its own apply law, the fastest any law can ask for) from the
+    torque t_a to t_b (N m), after a control period and the solenoid's lag: (the time it
+    takes, s; the integral of the torque still missing over it, N m s)."""
+    h = p.hydraulics
+    g = w.brake_gain_nm_per_bar
+    tau, t, tb, missing = lag_s(p), 0.0, t_a, 0.0
+    while tb < t_b and t < 1.0:
+        opening = 0.0 if t < DETECT_S else 1.0 - (np.exp(-(t - DETECT_S) / tau) if tau > 0.0 else 0.0)
+        if h.model == "rate":
+            rate = h.apply_rate_nm_per_ms * 1000.0
+        else:  # orifice flow from the master cylinder: dP/dt = c sqrt(Pm - P)
+            rate = g * h.apply_coeff * np.sqrt(max(h.master_max_bar - tb / g, 0.0))
+        missing += (t_b - tb) * RISE_STEP_S
+        tb += opening * rate * RISE_STEP_S
+        t += RISE_STEP_S
+    return t, missing
+
+
+def rise_bound(p: PlantConfig, sc: dict[str, Any]) -> float | None:
+    """On a scenario whose mu rises mid-stop: the window efficiency no law can beat on
+    this plant, by the plant's full apply from the old peaks' torques to the new (``apply_time_s``):
+    the force still missing over the ramp costs the car a speed dv, which it carries to the
+    window's end, dv (v_jump - v_end) / a_new further than the oracle, which is at the new
+    peak at once. None where no mu rises, or the rise comes outside the window (a ramp
+    that straddles the window's start is taken as outside it)."""
+    changes = sc.get("surface_changes", [])
+    if not changes:
+        return None
+    first = [surface(sc["surfaces"][k]).peak[1] for k in ("front", "rear")]
+    after = [surface(changes[0].get(k, sc["surfaces"][k])).peak[1] for k in ("front", "rear")]
+    if not all(b > a for a, b in zip(first, after)):
+        return None
+    wheels = (p.front, p.rear)
+    a_old = sum(mu * w.normal_load_n for mu, w in zip(first, wheels)) / p.mass_kg
+    a_new = sum(mu * w.normal_load_n for mu, w in zip(after, wheels)) / p.mass_kg
+    t_on = changes[0]["at_s"] - (sc.get("pedal") or {}).get("apply_at_s", PedalConfig().apply_at_s)
+    v0 = sc["initial_speed_mps"]
+    v_hi, v_lo = 0.8 * v0, 0.1 * v0
+    v = v0 - a_old * max(t_on, 0.0)
+    if not v_lo < v <= v_hi:
+        return None
+    impulse = 0.0
+    for a, b, w in zip(first, after, wheels):
+        # the torque at a peak also decelerates the wheel with the car: J a / R more
+        t_a = a * w.normal_load_n * w.radius_m + w.inertia_kgm2 * a_old / w.radius_m
+        t_b = b * w.normal_load_n * w.radius_m + w.inertia_kgm2 * a_new / w.radius_m
+        _, missing = apply_time_s(p, w, t_a, t_b)
+        impulse += missing / w.radius_m
+    dv = impulse / p.mass_kg
+    ideal = (v_hi**2 - v**2) / (2.0 * a_old) + (v**2 - v_lo**2) / (2.0 * a_new)
+    return ideal / (ideal + dv * (v - v_lo) / a_new)
+
+
 def mean(xs: list[Any]) -> float:
     return float(np.mean([x if x is not None else 0.0 for x in xs]))
 
@@ -240,9 +300,13 @@ def main() -> int:  # noqa: PLR0915 - one table
             down_v = down_speed(p, sc)
             faults = sorted({r["fault"] for r in rr if r.get("fault")})
             why, law_s = [], []
+            bound = rise_bound(p, sc)
             if goal and eff < 0.97:
-                why.append("efficiency < 0.97")
-                law_s.append(why[-1])
+                if bound is not None and bound < 0.97:
+                    why.append(f"efficiency < 0.97 (mu rise: full apply's bound {bound:.3f})")
+                else:
+                    why.append("efficiency < 0.97")
+                    law_s.append(why[-1])
             if goal and best and eff < bases[best]:
                 why.append("below the best baseline")
                 law_s.append(why[-1])

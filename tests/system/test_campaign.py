@@ -170,3 +170,27 @@ def test_the_criteria_refuse_an_incomplete_campaign(tmp_path):
     p = run_py(["bench/campaign_criteria.py", str(tmp_path)])
     assert p.returncode == 1 and p.stderr.startswith("error: the campaign is incomplete: 1 cells lack runs"), p.stderr
     assert not p.stdout
+
+
+def test_no_law_beats_the_bound_a_mu_rise_puts_on_the_heavy_wheel():
+    """bench/campaign_criteria.rise_bound: after the wet-to-dry jump the heavy wheel's valve
+    needs about 70 ms of full apply from 24 to 150 bar, inside a window of about a second,
+    so no law reaches 0.97 there; on the drum the ramp ends before the window opens. Every
+    law's shipped efficiency in the cell stays below the bound (one above it would say
+    the estimate is wrong)."""
+    import importlib.util
+
+    spec_ = importlib.util.spec_from_file_location("campaign_criteria", ROOT / "bench/campaign_criteria.py")
+    cc = importlib.util.module_from_spec(spec_)
+    spec_.loader.exec_module(cc)
+    from abs_testcell.campaign import load_spec
+
+    fam, _ = load_spec("family")
+    sc = fam.scenarios["jump_wet_dry"]
+    bound = cc.rise_bound(cc.plant("wheel_heavy"), sc)
+    assert bound is not None and 0.95 < bound < 0.97, bound
+    assert cc.rise_bound(cc.plant("drum"), sc) is None
+    assert cc.rise_bound(cc.plant("wheel_heavy"), fam.scenarios["jump_dry_wet"]) is None  # a drop, not a rise
+    rows = [r for r in csv.DictReader(open(ROOT / "docs/campaign/results.csv"))
+            if r["member"] == "wheel_heavy" and r["scenario"] == "jump_wet_dry"]
+    assert len(rows) == 12 and max(float(r["efficiency"]) for r in rows) < bound
