@@ -9,7 +9,11 @@ so the campaign measures the laws, not how well the shipped constants happen to 
 The runs are tasks of a Dask cluster (``dask.distributed``): a local cluster of worker
 processes by default, or an existing one (``scheduler="tcp://host:port"``). Results go to
 ``results.jsonl`` as each run finishes, so a campaign that stops is resumed by running it
-again (finished cells are not rerun); ``results.csv`` holds one row per run with every
+again (finished cells are not rerun). ``campaign.json`` records what the runs' figures
+follow from: a digest of the product's code and data (the packages' sources, the DBC, the
+plant family and the shipped configs), of the controller overrides and of each scenario.
+A resume with any of them changed is refused, since the old rows would be another
+campaign's figures (more members, laws, seeds or scenarios extend it). ``results.csv`` holds one row per run with every
 metric, ``summary.md`` the tables, ``heatmap.png`` the efficiency by member and scenario,
 one panel per law.
 """
@@ -17,6 +21,7 @@ one panel per law.
 from __future__ import annotations
 
 import csv
+import hashlib
 import itertools
 import json
 import logging
@@ -204,6 +209,80 @@ class CampaignResult:
     workers: int = 0
 
 
+MANIFEST = "campaign.json"
+
+
+def _digest(obj: Any) -> str:
+    return hashlib.sha256(json.dumps(obj, sort_keys=True, default=str).encode()).hexdigest()[:16]
+
+
+def code_digest() -> str:
+    """A digest of what a run's figures follow from besides its spec: the Python sources of
+    the product's packages, the DBC, the plant family, the shipped plant and controller
+    configs and the commissioning scenario."""
+    import abs_common
+    import abs_node
+    import abs_testcell
+    import plant_node
+
+    h = hashlib.sha256()
+    files: list[tuple[str, Path]] = []
+    for pkg in (abs_common, abs_node, plant_node, abs_testcell):
+        root = Path(pkg.__file__).parent
+        files += [(f"{root.name}/{f.relative_to(root).as_posix()}", f) for f in sorted(root.rglob("*.py"))]
+    cfg = data_dir("configs")
+    for rel in ["plant.yaml", "abs_node.yaml", "scenarios/commissioning.yaml"] + sorted(
+        f.relative_to(cfg).as_posix() for f in (cfg / "plants").glob("*.yaml")
+    ):
+        files.append((f"configs/{rel}", cfg / rel))
+    files += [(f"dbc/{f.name}", f) for f in sorted(data_dir("dbc").glob("*.dbc"))]
+    for name, f in files:
+        h.update(name.encode() + b"\0" + f.read_bytes() + b"\0")
+    return h.hexdigest()[:16]
+
+
+def fingerprint(spec: CampaignSpec) -> dict[str, Any]:
+    """What ``campaign.json`` records of a campaign (see the module's doc)."""
+    return {
+        "code": code_digest(),
+        "controller": _digest(spec.controller),
+        "constants": spec.constants,
+        "scenarios": {name: _digest(sc) for name, sc in spec.scenarios.items()},
+    }
+
+
+def check_resume(out: Path, spec: CampaignSpec, resumable: bool) -> dict[str, Any]:
+    """The manifest to write for this campaign in ``out``; a UserError where ``out`` holds
+    runs or constants (``resumable``) of a campaign that differs from this one."""
+    fp = fingerprint(spec)
+    path = out / MANIFEST
+    if not path.exists():
+        if resumable:
+            raise UserError(f"--out {out}: holds runs or constants but no {MANIFEST} (an older version's campaign): "
+                            "they cannot be checked against this one; give a new --out")
+        return fp
+    try:
+        old = json.loads(path.read_text(encoding="utf-8"))
+        old_sc = dict(old["scenarios"])
+        old_code, old_ctl, old_const = old["code"], old["controller"], old["constants"]
+    except (ValueError, KeyError, TypeError):
+        raise UserError(f"--out {out}: {MANIFEST} is unreadable; give a new --out") from None
+    if resumable:
+        why = []
+        if old_code != fp["code"]:
+            why.append("the code or data changed since (the controller's, the plant's, the DBC or the shipped configs)")
+        if old_ctl != fp["controller"]:
+            why.append("its controller overrides differ")
+        if old_const != fp["constants"]:
+            why.append(f"its constants were {old_const}, now {fp['constants']}")
+        changed = sorted(n for n, d in fp["scenarios"].items() if n in old_sc and old_sc[n] != d)
+        if changed:
+            why.append(f"scenario {', '.join(changed)} differs")
+        if why:
+            raise UserError(f"--out {out}: holds runs of another campaign: {'; '.join(why)}; give a new --out")
+    return {**fp, "scenarios": {**(old_sc if resumable else {}), **fp["scenarios"]}}
+
+
 def _load_done(path: Path) -> dict[str, dict[str, Any]]:
     done: dict[str, dict[str, Any]] = {}
     if not path.exists():
@@ -249,6 +328,11 @@ def run_campaign(
     out.mkdir(parents=True, exist_ok=True)
     jsonl = out / "results.jsonl"
     done = _load_done(jsonl)
+    const_dir = out / "constants"
+    manifest = check_resume(out, spec, bool(done) or (const_dir.is_dir() and any(const_dir.glob("*.yaml"))))
+    tmp = out / f"{MANIFEST}.tmp"
+    tmp.write_text(json.dumps(manifest, indent=1, sort_keys=True) + "\n", encoding="utf-8")
+    tmp.replace(out / MANIFEST)
     todo = [c for c in cells(spec) if c.key not in done]
     res = CampaignResult(resumed=sum(1 for c in cells(spec) if c.key in done))
     t0 = time.perf_counter()

@@ -12,7 +12,7 @@ from abs_common.errors import UserError, sigterm_as_interrupt
 def add_subparser(sub: argparse._SubParsersAction) -> None:
     p = subcommand(sub, "campaign", help="a robustness campaign: laws x plant family x seeds, on a Dask cluster")
     p.add_argument("spec", nargs="?", default="family", help="campaign YAML, or its name among the shipped ones (family, quick)")
-    p.add_argument("--out", required=True, help="output directory (results.jsonl, results.csv, summary.md, heatmap.png); an existing one is resumed")
+    p.add_argument("--out", required=True, help="output directory (results.jsonl, results.csv, summary.md, heatmap.png, campaign.json); an existing one is resumed, if its runs are of the same campaign (code, controller overrides and scenarios unchanged)")
     p.add_argument("--workers", type=int, help="worker processes of the local cluster (default: one per CPU)")
     p.add_argument("--scheduler", metavar="ADDR", help="an existing Dask scheduler, e.g. tcp://10.0.0.5:8786 (its workers need abs-testcell installed)")
     p.add_argument("--no-plot", action="store_true")

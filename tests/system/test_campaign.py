@@ -194,3 +194,41 @@ def test_no_law_beats_the_bound_a_mu_rise_puts_on_the_heavy_wheel():
     rows = [r for r in csv.DictReader(open(ROOT / "docs/campaign/results.csv"))
             if r["member"] == "wheel_heavy" and r["scenario"] == "jump_wet_dry"]
     assert len(rows) == 12 and max(float(r["efficiency"]) for r in rows) < bound
+
+
+def test_a_campaign_resumes_only_its_own_runs(tmp_path):
+    """campaign.json: an --out whose runs came from other code, other controller overrides
+    or another definition of a scenario is refused with one line (its rows would be
+    another campaign's figures); more seeds extend it."""
+    import json
+
+    spec = tmp_path / "one.yaml"
+    base = (SPEC.replace("members: [drum, rate_10]", "members: [drum]").replace("laws: [robust, bang_bang]", "laws: [robust]")
+            .replace("constants: identified", "constants: shipped"))
+    spec.write_text(base)
+    out = tmp_path / "camp"
+    args = ["-m", "abs_testcell.cli", "campaign", str(spec), "--out", str(out), "--workers", "1", "--no-plot"]
+    p = run_py(args, timeout=600)
+    assert p.returncode == 0, p.stderr[-2000:]
+    man = json.loads((out / "campaign.json").read_text())
+    assert set(man) == {"code", "controller", "constants", "scenarios"} and set(man["scenarios"]) == {"short_dry"}
+    # another definition of the same scenario
+    spec.write_text(base.replace("initial_speed_mps: 12.0", "initial_speed_mps: 14.0"))
+    q = run_py(args)
+    assert q.returncode == 2 and q.stderr.strip().splitlines()[-1] == (
+        f"error: --out {out}: holds runs of another campaign: scenario short_dry differs; give a new --out"), q.stderr
+    # more seeds: the finished run is resumed, the new one runs
+    spec.write_text(base.replace("seeds: [1]", "seeds: [1, 2]"))
+    q = run_py(args, timeout=600)
+    assert q.returncode == 0 and "1 runs in" in q.stderr and "1 resumed" in q.stderr, q.stderr[-1000:]
+    assert len((out / "results.jsonl").read_text().splitlines()) == 2
+    # other code (as a checkout at another commit would have)
+    (out / "campaign.json").write_text(json.dumps({**man, "code": "0" * 16}))
+    q = run_py(args)
+    assert q.returncode == 2 and "holds runs of another campaign: the code or data changed since" in q.stderr, q.stderr
+    assert "Traceback" not in q.stderr
+    # runs without a manifest (an older version's): nothing to check them against
+    (out / "campaign.json").unlink()
+    q = run_py(args)
+    assert q.returncode == 2 and "no campaign.json (an older version's campaign)" in q.stderr, q.stderr
+    assert len((out / "results.jsonl").read_text().splitlines()) == 2  # nothing lost
