@@ -122,6 +122,20 @@ def down_speed(p: PlantConfig, sc: dict[str, Any]) -> float:
     return max(worst, loss or 0.0)
 
 
+def first_change(p: PlantConfig, sc: dict[str, Any]) -> tuple[list[float], list[float], float, float] | None:
+    """The scenario's first mid-stop surface change: (the peak mu of each wheel before it,
+    after it, the time from the pedal to it, s, the car's speed then at the old peaks'
+    deceleration, m/s); None where the surface does not change."""
+    changes = sc.get("surface_changes", [])
+    if not changes:
+        return None
+    first = [surface(sc["surfaces"][k]).peak[1] for k in ("front", "rear")]
+    after = [surface(changes[0].get(k, sc["surfaces"][k])).peak[1] for k in ("front", "rear")]
+    t_on = changes[0]["at_s"] - (sc.get("pedal") or {}).get("apply_at_s", PedalConfig().apply_at_s)
+    v = sc["initial_speed_mps"] - sum(mu * w.normal_load_n for mu, w in zip(first, (p.front, p.rear))) / p.mass_kg * max(t_on, 0.0)
+    return first, after, t_on, v
+
+
 def drop_loss(p: PlantConfig, sc: dict[str, Any], speed: bool = False) -> float | None:
     """On a scenario whose mu drops mid-stop: the worst wheel's speed loss, as a share of
     its speed at the drop, while the plant's valve (its own release law, the fastest any
@@ -133,17 +147,14 @@ def drop_loss(p: PlantConfig, sc: dict[str, Any], speed: bool = False) -> float 
     peak is down before the release can act (one held below it at the drop, as a relay
     law's often is, may be saved). None where no mu drops. ``speed``: the loss as a
     vehicle speed, m/s, instead of a share (down_speed's)."""
-    changes = sc.get("surface_changes", [])
-    if not changes:
+    change = first_change(p, sc)
+    if change is None:
         return None
-    first = [surface(sc["surfaces"][k]).peak[1] for k in ("front", "rear")]
-    after = [surface(changes[0].get(k, sc["surfaces"][k])).peak[1] for k in ("front", "rear")]
+    first, after, t_on, v = change
     if all(b >= a for a, b in zip(first, after)):
         return None
     wheels = (p.front, p.rear)
     h = p.hydraulics
-    t_on = changes[0]["at_s"] - (sc.get("pedal") or {}).get("apply_at_s", PedalConfig().apply_at_s)
-    v = sc["initial_speed_mps"] - sum(mu * w.normal_load_n for mu, w in zip(first, wheels)) / p.mass_kg * max(t_on, 0.0)
     if v <= 0.0:  # the drop comes after the stop would have ended
         return None
     worst = 0.0
@@ -159,10 +170,10 @@ def drop_loss(p: PlantConfig, sc: dict[str, Any], speed: bool = False) -> float 
 RISE_STEP_S = 1e-4  # s: the integration step of the full-apply ramp
 
 
-def apply_time_s(p: PlantConfig, w: Any, t_a: float, t_b: float) -> tuple[float, float]:
+def apply_shortfall_nms(p: PlantConfig, w: Any, t_a: float, t_b: float) -> float:
     """The plant's full apply (its own apply law, the fastest any law can ask for) from the
-    torque t_a to t_b (N m), after a control period and the solenoid's lag: (the time it
-    takes, s; the integral of the torque still missing over it, N m s)."""
+    torque t_a to t_b (N m), after a control period and the solenoid's lag: the integral of
+    the torque still missing over it, N m s."""
     h = p.hydraulics
     g = w.brake_gain_nm_per_bar
     tau, t, tb, missing = lag_s(p), 0.0, t_a, 0.0
@@ -175,30 +186,26 @@ def apply_time_s(p: PlantConfig, w: Any, t_a: float, t_b: float) -> tuple[float,
         missing += (t_b - tb) * RISE_STEP_S
         tb += opening * rate * RISE_STEP_S
         t += RISE_STEP_S
-    return t, missing
+    return missing
 
 
 def rise_bound(p: PlantConfig, sc: dict[str, Any]) -> float | None:
     """On a scenario whose mu rises mid-stop: the window efficiency no law can beat on
-    this plant, by the plant's full apply from the old peaks' torques to the new (``apply_time_s``):
+    this plant, by the plant's full apply from the old peaks' torques to the new (``apply_shortfall_nms``):
     the force still missing over the ramp costs the car a speed dv, which it carries to the
     window's end, dv (v_jump - v_end) / a_new further than the oracle, which is at the new
     peak at once. None where no mu rises, or the rise comes outside the window (a ramp
     that straddles the window's start is taken as outside it)."""
-    changes = sc.get("surface_changes", [])
-    if not changes:
+    change = first_change(p, sc)
+    if change is None:
         return None
-    first = [surface(sc["surfaces"][k]).peak[1] for k in ("front", "rear")]
-    after = [surface(changes[0].get(k, sc["surfaces"][k])).peak[1] for k in ("front", "rear")]
+    first, after, _, v = change
     if not all(b > a for a, b in zip(first, after)):
         return None
     wheels = (p.front, p.rear)
     a_old = sum(mu * w.normal_load_n for mu, w in zip(first, wheels)) / p.mass_kg
     a_new = sum(mu * w.normal_load_n for mu, w in zip(after, wheels)) / p.mass_kg
-    t_on = changes[0]["at_s"] - (sc.get("pedal") or {}).get("apply_at_s", PedalConfig().apply_at_s)
-    v0 = sc["initial_speed_mps"]
-    v_hi, v_lo = 0.8 * v0, 0.1 * v0
-    v = v0 - a_old * max(t_on, 0.0)
+    v_hi, v_lo = 0.8 * sc["initial_speed_mps"], 0.1 * sc["initial_speed_mps"]
     if not v_lo < v <= v_hi:
         return None
     impulse = 0.0
@@ -206,8 +213,7 @@ def rise_bound(p: PlantConfig, sc: dict[str, Any]) -> float | None:
         # the torque at a peak also decelerates the wheel with the car: J a / R more
         t_a = a * w.normal_load_n * w.radius_m + w.inertia_kgm2 * a_old / w.radius_m
         t_b = b * w.normal_load_n * w.radius_m + w.inertia_kgm2 * a_new / w.radius_m
-        _, missing = apply_time_s(p, w, t_a, t_b)
-        impulse += missing / w.radius_m
+        impulse += apply_shortfall_nms(p, w, t_a, t_b) / w.radius_m
     dv = impulse / p.mass_kg
     ideal = (v_hi**2 - v**2) / (2.0 * a_old) + (v**2 - v_lo**2) / (2.0 * a_new)
     return ideal / (ideal + dv * (v - v_lo) / a_new)
@@ -300,8 +306,8 @@ def main() -> int:  # noqa: PLR0915 - one table
             down_v = down_speed(p, sc)
             faults = sorted({r["fault"] for r in rr if r.get("fault")})
             why, law_s = [], []
-            bound = rise_bound(p, sc)
             if goal and eff < 0.97:
+                bound = rise_bound(p, sc)
                 if bound is not None and bound < 0.97:
                     why.append(f"efficiency < 0.97 (mu rise: full apply's bound {bound:.3f})")
                 else:
