@@ -84,6 +84,8 @@ def _do(args: argparse.Namespace) -> int:
         "send_errors": st.send_errors,
         "receive_errors": st.receive_errors,
         "extra": dict(st.extra),
+        # the freshness verifier's own counts: a reused or rolled-back freshness value is "stale"
+        "authentication": node.auth.counts() if node.auth is not None else None,
         "sent": node.contract.by_name(st.sent_by_id),
         "failure": failure or None,
     })

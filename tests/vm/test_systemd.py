@@ -587,26 +587,46 @@ def test_a_crash_restarts_and_the_start_limit_stops_a_crash_loop(service):
 
 def test_freshness_never_reused_and_the_plant_accepted_every_restart(service):
     """Over every restart of the run (watchdog, stop and start, crash, crash loop):
-    the freshness values on the bus only go ahead, and the plant, which applies a
-    command only when its authenticator is fresh, took the new process's commands."""
+    the freshness values on the bus only go ahead, the plant's verifier never saw one
+    that was not ahead of the last it accepted, and after each restart the plant,
+    which applies a command only when its authenticator is fresh, took the new
+    process's commands (its valves left fail-safe again)."""
     rec = service["rec"]
     t0 = mono()
     wait_state(rec, ("READY", "ACTIVE"), t0 - 1.0, START_S)
     wait_for("the plant applying commands", lambda: any(d["ValveFailsafe_F"] == 0 for _, d in rec.between("PLANT_TRUTH", t0)), 60, 0.5)
-    fv = [int(d["FreshnessLow"]) for _, d in rec.between("VALVE_CMD_AUTH")]
+    auth = rec.between("VALVE_CMD_AUTH")
+    fv = [int(d["FreshnessLow"]) for _, d in auth]
     steps = [(b - a) % 65536 for a, b in zip(fv, fv[1:])]
     assert all(0 < s < 32768 for s in steps)
-    jumps = [s for s in steps if s > 1]
+    starts = [0] + [k + 1 for k, s in enumerate(steps) if s > 1]  # each process's first authenticated command
+    assert len(starts) >= 4, f"{len(starts) - 1} restarts seen on the bus"  # watchdog, stop/start, crash, after the crash loop
+    truth = rec.between("PLANT_TRUTH")
+    took = []
+    for n, k in enumerate(starts[1:], 1):
+        t_prev, t_new = auth[k - 1][0], auth[k][0]
+        t_end = auth[starts[n + 1] - 1][0] if n + 1 < len(starts) else 1e18
+        # between the old process's last command and the new one's first the plant went fail-safe ...
+        assert any(d["ValveFailsafe_F"] == 1 for t, d in truth if t_prev < t < t_new), f"restart {n}: the plant never fail-safe in the gap"
+        # ... and it applied the new process's commands: a reused freshness value would keep it there
+        applied = [t for t, d in truth if t_new <= t <= t_end + 0.5 and d["ValveFailsafe_F"] == 0]
+        assert applied, f"restart {n} at FV step {steps[k - 1]}: the plant applied none of the new process's commands"
+        took.append(applied[0] - t_new)
     plant = service["plant"]
     plant.send_signal(signal.SIGINT)
     plant.wait(120)
     summary = json.loads((RES / "plant.json").read_text())
-    # a reused freshness value would have every command of the new process rejected (and its valves
-    # would stay fail-safe, see the wait above); the few rejected here are the emulated plant's
-    # lateness (frames it takes out of its cycle, up to ~1 s late), seen with and without restarts
-    assert summary["rejected_commands"] < 0.1 * summary["commands"], summary
-    assert summary["commands"] > 1000
+    counts, extra = summary["authentication"], summary["extra"]
+    assert counts["stale"] == 0, summary  # no freshness value reused or rolled back, at any restart
+    assert counts["accepted"] == summary["commands"] > 0, summary
+    # the commands the plant did not apply are the wire's own checks on an emulated guest's lateness:
+    # after a gap longer than the timeout two frames resynchronise the alive counter (AUTOSAR's
+    # SyncCounter), a frame it took late jumps the counter; never a bad CRC, DLC or MAC
+    causes = {k: v for k, v in extra.items() if k.startswith("rejected_") and k != "rejected_authenticators"}
+    assert set(causes) <= {"rejected_resync", "rejected_counter_jump"}, summary
+    assert counts["bad_mac"] == 0, summary
     note("### freshness over the whole run",
-         f"{len(fv)} authenticated commands, {len(jumps)} jumps (restarts): {jumps}; every step ahead",
-         f"plant: {summary['commands']} commands applied, {summary['rejected_commands']} rejected, {summary['lost_commands']} cycles without one, "
+         f"{len(fv)} authenticated commands, {len(starts) - 1} jumps (restarts): {[steps[k - 1] for k in starts[1:]]}; every step ahead",
+         f"plant took each new process's commands {', '.join(f'{x:.2f}' for x in took)} s after its first; verifier: {counts}",
+         f"plant: {summary['commands']} commands applied, {summary['rejected_commands']} rejected ({causes}), {summary['lost_commands']} cycles without one, "
          f"{summary['late_cycles']} late cycles (worst {summary['worst_lateness_us'] / 1000:.1f} ms)")
