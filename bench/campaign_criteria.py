@@ -24,7 +24,9 @@ counted unchanged; this says which of the misses any law would have, by these es
 - a lock under control: the actuator's where every such lock began at or below the
   speed under which a wheel at the peak is down before the plant's fastest release acts
   (``down_speed``: past a mu drop, or past a sharp peak, taken as a drop from the peak's
-  mu to the curve's at PAST_PEAK_SLIP), else the law's;
+  mu to the curve's at PAST_PEAK_SLIP), or where a run's locks are the entry's that the
+  plant braked by an oracle releasing at the peak has too (``entry_lock``: no more of
+  them, begun before the oracle's wheels had their grip back), else the law's;
 - efficiency below 0.97: the actuator's on a mu rise inside the window where the
   plant's full apply from the old peak's torque to the new bounds every law below 0.97
   (``rise_bound``: the oracle is at the new peak at once, the valve takes its time),
@@ -122,6 +124,47 @@ def down_speed(p: PlantConfig, sc: dict[str, Any]) -> float:
     return max(worst, loss or 0.0)
 
 
+ENTRY_S = 1.0  # s after the pedal: the entry, the first crossing of the peak, is over well within it
+LOCK_SLIP, LOCK_S = 0.95, 0.02  # a lock, as report.py counts one: the wheel below 5 % of the car's speed for 20 ms
+
+
+def entry_lock(p: PlantConfig, sc: dict[str, Any], share: float = 1.0) -> tuple[int, float] | None:
+    """The stop's entry on the plant itself (its own model, step by step), braked by an
+    oracle: the pedal's pressure passes until a wheel's true slip reaches its surface's peak
+    slip (read each control period, without the sensor's noise or lag), then its valve
+    releases at full duty (the fastest any law can ask for; the solenoid's lag is the
+    plant's) until the slip is back below the peak. Under a pedal whose pressure outruns
+    the wheel's (a sharp peak, a heavy pedal) the wheel is down before the release acts,
+    a lock no reacting law avoids: (how many wheels locked, the car's speed, m/s, when the
+    last of them had its grip back). None where no wheel locks. ``share``: release at
+    this share of the peak slip instead (below 1: a law that knew the peak beforehand)."""
+    from plant_node.cell import TestCell, ValveCommand
+    from plant_node.config import Scenario
+
+    scen = cfgmod.build(Scenario, {**sc, "seed": 1}, "entry_lock")
+    cell = TestCell(p, scen)
+    peaks = [surface(sc["surfaces"][k]).peak[0] for k in ("front", "rear")]
+    t_end = scen.pedal.apply_at_s + ENTRY_S
+    on, done, down, locked, v_back = [False, False], [False, False], [0, 0], [False, False], 0.0
+    while cell.cycle_time < t_end and not all(done) and cell.truth()["VehSpeedTrue"] > 0.0:
+        slip = [-cell.true_slip(i) for i in (0, 1)]
+        for i in (0, 1):
+            if done[i]:
+                continue
+            on[i] = on[i] or slip[i] >= share * peaks[i]
+            down[i] = down[i] + 1 if slip[i] > LOCK_SLIP else 0
+            locked[i] = locked[i] or down[i] * cell.period >= LOCK_S - 1e-9
+            if on[i] and slip[i] < share * peaks[i]:  # the grip back: the entry is over for this wheel
+                done[i] = True
+                if locked[i]:
+                    v_back = max(v_back, cell.truth()["VehSpeedTrue"])
+        release = tuple(1.0 if on[i] and not done[i] else 0.0 for i in (0, 1))
+        cell.set_command(ValveCommand(passive=tuple(not on[i] for i in (0, 1)), apply=(0.0, 0.0), release=release))
+        cell.step()
+    n = sum(locked)
+    return (n, v_back) if n else None
+
+
 def first_change(p: PlantConfig, sc: dict[str, Any]) -> tuple[list[float], list[float], float, float] | None:
     """The scenario's first mid-stop surface change: (the peak mu of each wheel before it,
     after it, the time from the pedal to it, s, the car's speed then at the old peaks'
@@ -217,6 +260,18 @@ def rise_bound(p: PlantConfig, sc: dict[str, Any]) -> float | None:
     dv = impulse / p.mass_kg
     ideal = (v_hi**2 - v**2) / (2.0 * a_old) + (v**2 - v_lo**2) / (2.0 * a_new)
     return ideal / (ideal + dv * (v - v_lo) / a_new)
+
+
+def lock_explained(r: dict[str, Any], down_v: float, entry: tuple[int, float] | None) -> bool:
+    """A run's locks under control are the actuator's: every one began at or below
+    ``down_v``, or they are the entry's (``entry_lock``): no more than the oracle's, begun
+    before its wheels had their grip back (at or above that speed)."""
+    n, v = int(r.get("lock_events_active") or 0), r.get("lock_speed_max_mps")
+    if not n:
+        return True
+    if v is None:
+        return False
+    return v <= down_v or (entry is not None and n <= entry[0] and v >= entry[1])
 
 
 def mean(xs: list[Any]) -> float:
@@ -323,8 +378,11 @@ def main() -> int:  # noqa: PLR0915 - one table
             loss = drop_loss(p, sc)
             if locks:
                 why.append("lock under control" + (f" (mu drop: speed loss before the release acts {loss:.2f} of the wheel's speed)" if loss is not None else ""))
-                if lock_v is None or lock_v > down_v:
+                entry = entry_lock(p, sc)
+                if not all(lock_explained(r, down_v, entry) for r in rr):
                     law_s.append("lock under control")
+                elif entry is not None and lock_v is not None and lock_v > down_v:
+                    why[-1] += f" (the entry: the oracle's release at the peak locks {entry[0]} wheel{'s' * (entry[0] > 1)} too)"
             if faults:
                 why.append("fault")
                 law_s.append(why[-1])

@@ -196,6 +196,37 @@ def test_no_law_beats_the_bound_a_mu_rise_puts_on_the_heavy_wheel():
     assert len(rows) == 12 and max(float(r["efficiency"]) for r in rows) < bound
 
 
+def test_the_entry_of_a_sharp_peak_locks_the_slow_solenoid_s_wheel_under_any_reacting_law():
+    """bench/campaign_criteria.entry_lock: on the 0.05 peak under the 200 bar pedal, the
+    plant braked by an oracle that releases at full duty the period the true slip reaches
+    the peak still locks the front wheel behind the 20 ms solenoid (not on the drum's
+    6 ms one); one that knew the peak and released at 0.8 of it would not. Every law's
+    shipped runs in the cell had a lock begin before the oracle's wheel had its grip back,
+    and the robust law's only lock is that one, so the criteria put it to the actuator."""
+    import importlib.util
+
+    spec_ = importlib.util.spec_from_file_location("campaign_criteria", ROOT / "bench/campaign_criteria.py")
+    cc = importlib.util.module_from_spec(spec_)
+    spec_.loader.exec_module(cc)
+    from abs_testcell.campaign import load_spec
+
+    fam, _ = load_spec("family")
+    sc = fam.scenarios["peak005_mu12"]
+    lag20 = cc.plant("lag_20")
+    entry = cc.entry_lock(lag20, sc)
+    assert entry is not None and entry[0] == 1 and 14.0 < entry[1] < 17.0, entry
+    assert cc.entry_lock(lag20, sc, share=0.8) is None
+    assert cc.entry_lock(cc.plant("drum"), sc) is None
+    assert cc.entry_lock(lag20, fam.scenarios["peak010_mu06"]) is None
+    rows = [r for r in csv.DictReader(open(ROOT / "docs/campaign/results.csv")) if r["member"] == "lag_20" and r["scenario"] == "peak005_mu12"]
+    assert len(rows) == 12 and min(float(r["lock_speed_max_mps"]) for r in rows) >= entry[1]
+    robust = [r for r in rows if r["law"] == "robust"]
+    down = cc.down_speed(lag20, sc)
+    assert all(float(r["lock_speed_max_mps"]) > down and cc.lock_explained(
+        {"lock_events_active": float(r["lock_events_active"]), "lock_speed_max_mps": float(r["lock_speed_max_mps"])}, down, entry) for r in robust)
+    assert not cc.lock_explained({"lock_events_active": 2, "lock_speed_max_mps": 16.0}, down, entry)  # one more than the entry's
+
+
 def test_a_campaign_resumes_only_its_own_runs(tmp_path):
     """campaign.json: an --out whose runs came from other code, other controller overrides
     or another definition of a scenario is refused with one line (its rows would be
