@@ -32,7 +32,13 @@ controlled, this seeker moves its target towards the peak:
   lock it cannot catch; a duty thrown between full apply and full release by a noisy
   speed reading is not one, the valve follows its mean; under a relay law every limit
   counts, its duty is there by design), coming down to the configured
-  target if it was above it (never up: a target lowered by the next rule stays);
+  target if it was above it (never up: a target lowered by the next rule stays); a
+  slope past the peak still brings it down there, on a valve that can follow the dither
+  and not under a relay law: the stable side, and the limits are then the curve's (a
+  target above a sharp peak holds the wheel in a limit cycle of full releases and
+  reapplies; seen on the 0.05 peak behind a 10 N m/ms valve, the slope at -0.07 to
+  -0.10 and the share at 0.10-0.14: 9 of 10 seeds held above 10 % saturation, none
+  with the slope let bring the target down);
 - a release (half duty or more, two samples in a row: one sample's is a noisy reading's)
   while the law's filtered slip runs away beyond the target (past RUNAWAY targets: a
   noisy reading's is nearer), with a valve that can
@@ -255,8 +261,11 @@ class PeakSeeker:
             e = (st.c_fl / st.c_ll) * st.m_l / st.m_f  # d ln F / d ln slip
             excess = abs(e) - c.elasticity_deadband
             # a valve at its limit does not follow the target: the slip's motion is then the
-            # valve's, not the dither's, and the slope not the tyre's
-            if excess > 0 and st.sat <= c.max_saturated and not st.slow:
+            # valve's, not the dither's, and the slope not the tyre's; but a slope past the
+            # peak on a valve that follows the dither (not slow) is the curve's limit cycle
+            # there, and down is the stable side (a relay law's limits are its own)
+            past = e < 0.0 and not self.relay
+            if excess > 0 and (st.sat <= c.max_saturated or past) and not st.slow:
                 move = math.copysign(min(excess / c.elasticity_full_rate, 1.0), e)
                 lo, hi = c.slip_range
                 st.lam_c = min(max(st.lam_c + c.rate_per_s * dt * move, lo), hi)

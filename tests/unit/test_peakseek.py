@@ -21,8 +21,9 @@ FZ_R = 3000.0 * 0.3  # wheel load times radius, N m
 
 
 def drive(surface, start: float, seconds: float, duty: float = 0.0, noise: float = 0.0, jump_at: float | None = None,
-          after=None, seed: int = 1, relay: bool = False, spike_at: float | None = None):
-    """Slip magnitude follows the seeker's target with a 15 ms lag; returns the target centres."""
+          after=None, seed: int = 1, relay: bool = False, spike_at: float | None = None, swing: float = 0.0):
+    """Slip magnitude follows the seeker's target with a 15 ms lag; returns the target centres.
+    ``swing``: a 3 Hz swing of the slip around it, as a share (a limit cycle's, not the dither's)."""
     rng = np.random.default_rng(seed)
     cfg = PeakSeekConfig(enabled=True)
     seeker, st = PeakSeeker(cfg, B3, relay=relay), SeekState()
@@ -34,7 +35,7 @@ def drive(surface, start: float, seconds: float, duty: float = 0.0, noise: float
     for k in range(int(seconds / DT)):
         t = k * DT
         surf = after if (jump_at is not None and t >= jump_at) else surface
-        lam += (target - lam) * DT / 0.015
+        lam += (target * (1.0 + swing * math.sin(2.0 * math.pi * 3.0 * t)) - lam) * DT / 0.015
         x1 -= 0.6 * 9.81 / 0.3 * DT  # the vehicle decelerates
         omega = x1 * (1 - lam) + noise * rng.standard_normal()
         road = FZ_R * float(surf.mu(lam))
@@ -69,6 +70,18 @@ def test_comes_down_from_beyond_the_peak():
 
 def test_holds_while_the_valve_saturates():
     c = drive(peak_surface(0.25, 0.8), 0.1, 2.0, duty=1.0)
+    assert np.all(c == pytest.approx(0.1))
+
+
+def test_a_slope_past_the_peak_brings_the_target_down_while_the_valve_saturates():
+    """Held at a limit, the target never goes up (above); past the peak it still comes
+    down, the stable side (a target above a sharp peak holds a fast valve in a limit cycle
+    of full releases and reapplies: its limits are the curve's); not under a relay law."""
+    c = drive(peak_surface(0.08, 0.6), 0.25, 3.0, duty=1.0, swing=0.3)
+    assert c[-1] < 0.14
+    c = drive(peak_surface(0.08, 0.6), 0.25, 3.0, duty=1.0, swing=0.3, relay=True)
+    assert np.all(c == pytest.approx(0.25))
+    c = drive(peak_surface(0.25, 0.8), 0.1, 2.0, duty=1.0, swing=0.3)  # below the peak: never up
     assert np.all(c == pytest.approx(0.1))
 
 
