@@ -378,10 +378,11 @@ def main() -> int:  # noqa: PLR0915 - one table
             loss = drop_loss(p, sc)
             if locks:
                 why.append("lock under control" + (f" (mu drop: speed loss before the release acts {loss:.2f} of the wheel's speed)" if loss is not None else ""))
-                entry = entry_lock(p, sc)
+                # the plant's own entry, only where a lock began above down v (down v explains the rest)
+                entry = entry_lock(p, sc) if lock_v is not None and lock_v > down_v else None
                 if not all(lock_explained(r, down_v, entry) for r in rr):
                     law_s.append("lock under control")
-                elif entry is not None and lock_v is not None and lock_v > down_v:
+                elif entry is not None:
                     why[-1] += f" (the entry: the oracle's release at the peak locks {entry[0]} wheel{'s' * (entry[0] > 1)} too)"
             if faults:
                 why.append("fault")

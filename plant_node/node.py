@@ -119,7 +119,7 @@ class PlantNode:
         res = self.parser.feed(msg, now_ns)
         if res != OK:
             self.stats.rejected_commands += 1
-            self._count(f"rejected_{res}")  # why, by the parser's result (resync after a gap, counter, crc, dlc)
+            self._count(f"commands_rejected_{res}")  # why, by the parser's result (resync after a gap, counter, crc, dlc)
             return False
         if self.auth is not None:
             if self._pending is not None:

@@ -622,8 +622,8 @@ def test_freshness_never_reused_and_the_plant_accepted_every_restart(service):
     # the commands the plant did not apply are the wire's own checks on an emulated guest's lateness:
     # after a gap longer than the timeout two frames resynchronise the alive counter (AUTOSAR's
     # SyncCounter), a frame it took late jumps the counter; never a bad CRC, DLC or MAC
-    causes = {k: v for k, v in extra.items() if k.startswith("rejected_") and k != "rejected_authenticators"}
-    assert set(causes) <= {"rejected_resync", "rejected_counter_jump"}, summary
+    causes = {k: v for k, v in extra.items() if k.startswith("commands_rejected_")}
+    assert set(causes) <= {"commands_rejected_resync", "commands_rejected_counter_jump"}, summary
     assert counts["bad_mac"] == 0, summary
     note("### freshness over the whole run",
          f"{len(fv)} authenticated commands, {len(starts) - 1} jumps (restarts): {[steps[k - 1] for k in starts[1:]]}; every step ahead",
