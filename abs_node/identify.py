@@ -47,6 +47,9 @@ BETA_HI = 1.2  # the paper's upper beta, where the gain is designed
 MIN_LAG_MS = 0.5  # a lag found as 0 is the fit's floor, not a perfect valve
 MAX_DELAY = 2.0  # periods (controller.measurement_delay's upper bound)
 NOISE_SHARE = 0.3  # of the valve's torque step per period, for the speed noise's 1 sigma (campaign-tuned: 0.35 held the duty at a limit in 0.12 of the cycles on the 1 N m/ms valve's 30 m/s low-mu stop, 0.25 cost the noisy sensor's 0.25 peak 0.975 -> 0.970)
+NOISY_TORQUE_NM = 15.0  # a wheel's speed noise as road torque (1 sigma, one sample's central difference) beyond which the peak seeker band-limits and tests its slope (48-tooth sensors on the drum: 7-8 N m; 0.3 rad/s on each reading: 31 N m)
+BAND_DITHERS = 4.0  # the band limit's corner in dither frequencies
+SIGNIFICANCE = 1.5  # standard errors (campaign-tuned on sensor_noisy, twenty seeds: 2 cost the wet-to-dry jump 0.971 -> 0.966, 1 the low-mu stop)
 MIN_FILTER = 0.01  # the slip filter's lowest factor (a time constant of 100 periods)
 
 
@@ -320,6 +323,11 @@ def fragment(found: Identification, cfg: AbsConfig) -> dict[str, Any]:
     if delays:  # the peak seeker pairs the brake torque with the speed's difference at this offset
         c["peak_seeking"] = {"torque_align": round(float(min(max(np.mean(delays), 0.0), 1.0)), 2)}
     noise = [w.speed_noise_rad_s for w in found.wheels if w.speed_noise_rad_s]
+    torque_noise = [w.speed_noise_rad_s / ((w.b3 or b3 or cfg.controller.b3_hat) * cfg.dt * math.sqrt(2.0)) for w in found.wheels if w.speed_noise_rad_s]
+    if torque_noise and max(torque_noise) > NOISY_TORQUE_NM:
+        # the road torque the seeker differentiates from the speed is mostly this noise: its
+        # slope is measured within a band about the dither, and moves only where it is not noise
+        c.setdefault("peak_seeking", {}).update(band_hz=round(BAND_DITHERS * cfg.controller.peak_seeking.dither_hz, 2), significance=SIGNIFICANCE)
     if noise and ga and (b3 or cfg.controller.b3_hat):
         c["slip_filter"] = round(slip_filter(max(noise), 0.5 * (ga[0] + ga[1]), b3 or cfg.controller.b3_hat, cfg.dt, cfg.controller.slip_filter), 4)
         speeds = [w.noise_speed_mps for w in found.wheels if w.noise_speed_mps]

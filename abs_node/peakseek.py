@@ -16,6 +16,17 @@ controlled, this seeker moves its target towards the peak:
   0.148 of the cycles behind a 1 N m/ms valve on the 0.25 peak, 0.090 with it shrunk): the ratio of the
   covariance of torque and slip to the slip's variance, both about their running means
   (``window_ms``) so the stop's slow trend (the speed falling) drops out;
+- behind a noisy speed reading (``band_hz``, ``significance``: commissioning sets them where
+  the reading's noise as road torque exceeds identify.NOISY_TORQUE_NM), the torque and the
+  slip are low-passed alike before the averages and the jump test (the slope lives at the
+  dither's frequency; above it the speed's differentiated noise dominates the torque, and
+  the same filter on both keeps the two noises uncorrelated: each product of the pair
+  cancels against its mirror), and the target moves only by the elasticity beyond
+  ``significance`` standard errors (the fit's residual over the window's independent
+  samples in that band): unfiltered, the noise fired the jump test every few samples and
+  restarted the averages (sensor_noisy's rear on the 0.25 peak, every 0.17 s, its target
+  held at 0.1); filtered without the test, the target wandered on a low-mu road's slopes,
+  which are noise;
 - the slope as an elasticity, d ln F / d ln slip (scale-free: the same on ice and on dry
   asphalt), moves the target at up to ``rate_per_s``, full rate at
   ``elasticity_full_rate`` beyond a deadband: up the rising side of the curve, back down
@@ -86,6 +97,7 @@ class SeekState:
     m_l: float = 0.0  # of the slip magnitude
     c_fl: float = 0.0  # covariance of torque and slip
     c_ll: float = 0.0  # variance of the slip
+    c_ff: float = 0.0  # variance of the torque
     started: bool = False
     n: float = 0.0  # s the averages have run
     sat: float = 0.0  # running share of saturated duties
@@ -104,6 +116,11 @@ class SeekState:
     armed: bool = False  # the slip has been back within RUNAWAY targets since settle_ms after either
     releasing: int = 0  # samples in a row the valve has released at half duty or more
     dither: float = 0.0  # the dither's amplitude now, a share of the target (at most the configured)
+    band: bool = False  # the low-pass stages below hold a sample's values
+    f1: float = 0.0  # road torque after the first low-pass stage, N m
+    f2: float = 0.0  # after the second
+    l1: float = 0.0  # slip magnitude after the first stage
+    l2: float = 0.0  # after the second
 
 
 JUMP_CONFIRM = 3  # samples after a jump that must stay beyond it for a new surface
@@ -146,12 +163,12 @@ class PeakSeeker:
         st.dither = self.cfg.dither
         st.since = st.surface_s = 0.0
         st.jump_n = st.releasing = 0
-        st.armed = False
+        st.armed = st.band = False
 
     def pause(self, st: SeekState, omega: float) -> None:
         """A cycle out of slip control (a probe of the speed estimator): the target stays,
         the averages start afresh once control resumes."""
-        st.omega_prev, st.started, st.since, st.dt_prev = omega, False, 0.0, 0.0
+        st.omega_prev, st.started, st.since, st.dt_prev, st.band = omega, False, 0.0, 0.0, False
         st.jump_n = 0  # the probe's own release and reapply are no surface
 
     def with_margin(self, st: SeekState, target_mag: float, v_mps: float) -> float:
@@ -220,6 +237,16 @@ class PeakSeeker:
         if not have:
             return self.target(st)
         lam_mag = lam_then
+        if c.band_hz > 0.0:  # both alike: the same filter keeps the two samples' noises uncorrelated
+            if not st.band:
+                st.f1 = st.f2 = road
+                st.l1 = st.l2 = lam_mag
+            b = 1.0 - math.exp(-2.0 * math.pi * c.band_hz * dt)
+            st.f1 += b * (road - st.f1)
+            st.f2 += b * (st.f1 - st.f2)
+            st.l1 += b * (lam_mag - st.l1)
+            st.l2 += b * (st.l1 - st.l2)
+            road, lam_mag, st.band = st.f2, st.l2, True
         st.since += dt
         st.surface_s += dt
         if st.jump_n:  # a jump seen: a new surface once the next samples stay beyond it too
@@ -234,7 +261,7 @@ class PeakSeeker:
             return self.target(st)
         if not st.started:  # the first sample after it seeds the averages
             st.m_f, st.m_l, st.started, st.n = road, lam_mag, True, 0.0
-            st.c_fl = st.c_ll = 0.0
+            st.c_fl = st.c_ll = st.c_ff = 0.0
             return self.target(st)
         if abs(road - st.m_f) > c.jump_share * st.m_f:
             # the road's torque jumped (a new surface): not the slip's doing, so not the
@@ -256,10 +283,16 @@ class PeakSeeker:
         df, dl = road - st.m_f, lam_mag - st.m_l
         st.c_fl += a * (df * dl - st.c_fl)
         st.c_ll += a * (dl * dl - st.c_ll)
+        st.c_ff += a * (df * df - st.c_ff)
         st.n += dt
         if st.n >= window and st.c_ll > (0.1 * st.dither * st.lam_c) ** 2 and st.m_f > 0 and st.m_l > 0:
             e = (st.c_fl / st.c_ll) * st.m_l / st.m_f  # d ln F / d ln slip
             excess = abs(e) - c.elasticity_deadband
+            if c.significance > 0.0:  # the slope's standard error from the fit's residual
+                dof = 4.0 * window * c.band_hz if c.band_hz > 0.0 else 2.0 * window / dt
+                resid = max(st.c_ff - st.c_fl * st.c_fl / st.c_ll, 0.0)
+                se = math.sqrt(resid / (st.c_ll * max(dof, 1.0))) * st.m_l / st.m_f
+                excess = min(excess, abs(e) - c.significance * se)
             # a valve at its limit does not follow the target: the slip's motion is then the
             # valve's, not the dither's, and the slope not the tyre's; but a slope past the
             # peak on a valve that follows the dither (not slow) is the curve's limit cycle

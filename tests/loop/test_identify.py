@@ -121,3 +121,19 @@ def test_the_speed_readings_timing_for_the_peak_seeker(member, lo, hi, tmp_path)
     found = identify(read_log(res.log_path), cfg)
     assert all(lo <= w.speed_delay_periods <= hi for w in found.wheels), [w.speed_delay_periods for w in found.wheels]
     assert lo <= fragment(found, cfg)["controller"]["peak_seeking"]["torque_align"] <= hi
+
+
+@pytest.mark.parametrize("member, noisy", [("drum", False), ("sensor_noisy", True)])
+def test_a_noisy_speed_reading_gets_the_seekers_band_limit_and_significance_test(member, noisy, tmp_path):
+    """The peak seeker's road torque is the speed's central difference: 0.3 rad/s on each
+    reading is about 31 N m of it, a 48-tooth sensor's about 8. Above NOISY_TORQUE_NM the
+    fragment band-limits the slope's signals and tests the slope; below, the seeker is left
+    as it is (the band's delay and the test cost the noise-free members' sharp peaks)."""
+    res, _, cfg, _ = commission(member, tmp_path)
+    found = identify(read_log(res.log_path), cfg)
+    seek = fragment(found, cfg)["controller"]["peak_seeking"]
+    if noisy:
+        assert all(0.25 < w.speed_noise_rad_s < 0.35 for w in found.wheels), [w.speed_noise_rad_s for w in found.wheels]
+        assert seek["band_hz"] == pytest.approx(4.0 * cfg.controller.peak_seeking.dither_hz) and seek["significance"] == 1.5
+    else:
+        assert "band_hz" not in seek and "significance" not in seek

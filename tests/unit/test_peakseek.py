@@ -21,11 +21,13 @@ FZ_R = 3000.0 * 0.3  # wheel load times radius, N m
 
 
 def drive(surface, start: float, seconds: float, duty: float = 0.0, noise: float = 0.0, jump_at: float | None = None,
-          after=None, seed: int = 1, relay: bool = False, spike_at: float | None = None, swing: float = 0.0):
+          after=None, seed: int = 1, relay: bool = False, spike_at: float | None = None, swing: float = 0.0,
+          cfg: PeakSeekConfig | None = None):
     """Slip magnitude follows the seeker's target with a 15 ms lag; returns the target centres.
+    ``noise``: the speed reading's white noise, rad/s (the sensor's: not in the wheel's motion);
     ``swing``: a 3 Hz swing of the slip around it, as a share (a limit cycle's, not the dither's)."""
     rng = np.random.default_rng(seed)
-    cfg = PeakSeekConfig(enabled=True)
+    cfg = cfg or PeakSeekConfig(enabled=True)
     seeker, st = PeakSeeker(cfg, B3, relay=relay), SeekState()
     x1, lam = 60.0, start
     seeker.start(st, start, x1 * (1 - lam))
@@ -37,10 +39,11 @@ def drive(surface, start: float, seconds: float, duty: float = 0.0, noise: float
         surf = after if (jump_at is not None and t >= jump_at) else surface
         lam += (target * (1.0 + swing * math.sin(2.0 * math.pi * 3.0 * t)) - lam) * DT / 0.015
         x1 -= 0.6 * 9.81 / 0.3 * DT  # the vehicle decelerates
-        omega = x1 * (1 - lam) + noise * rng.standard_normal()
+        omega = x1 * (1 - lam)
         road = FZ_R * float(surf.mu(lam))
         tb = road - (1.0 / B3) * (omega - omega_prev) / DT  # the brake torque that makes this motion
         omega_prev = omega
+        omega += noise * rng.standard_normal()  # the reading
         if spike_at is not None and abs(t - spike_at) < DT / 2:
             tb += 1.5 * road  # one sample's pressure reading far off (a noisy sensor)
         target = seeker.step(st, 1 - omega / x1, tb, omega, DT, duty(k) if callable(duty) else duty)
@@ -321,3 +324,37 @@ def test_the_margin_is_the_target_the_law_holds_and_reports():
     wc.update(m, v, True)
     assert wc.target() == pytest.approx(-wc.seeker.with_margin(wc.seek, -wc.braking_target, v))
     assert abs(wc.target()) < abs(wc.braking_target) - 0.009
+
+
+NOISY = PeakSeekConfig(enabled=True, band_hz=20.0, significance=1.5)  # identify.py's for a noisy reading
+
+
+def test_a_noisy_readings_slope_is_measured_within_the_dithers_band():
+    # 0.3 rad/s on each reading is about 30 N m of the road torque's central difference, a
+    # tenth of it at mu 0.3: unfiltered, the jump test fires on it and restarts the averages
+    # (seen: sensor_noisy's rear on the 0.25 peak, every 0.17 s, its target held at 0.1)
+    surf = peak_surface(0.25, 0.3)
+    held = [drive(surf, 0.1, 1.0, noise=0.3, seed=s)[-1] for s in range(1, 6)]
+    assert min(held) < 0.12
+    for seed in range(1, 6):
+        c = drive(surf, 0.1, 3.0, noise=0.3, seed=seed, cfg=NOISY)
+        assert c[int(1.0 / DT)] > 0.25, seed  # up the rising side within a second
+        assert all(float(surf.mu(x)) > 0.98 * 0.3 for x in c[int(1.0 / DT):]), seed
+
+
+def test_a_noisy_slope_on_a_low_mu_road_moves_no_target():
+    # at mu 0.1 the same noise is a third of the road torque: every slope estimate is noise.
+    # Band-limited alone, the target wanders on it; the significance test holds it
+    surf = peak_surface(0.1, 0.1)
+    band = PeakSeekConfig(enabled=True, band_hz=20.0)
+    assert max(drive(surf, 0.1, 3.0, noise=0.3, seed=s, cfg=band).max() for s in range(1, 6)) > 0.15
+    for seed in range(1, 6):
+        c = drive(surf, 0.1, 3.0, noise=0.3, seed=seed, cfg=NOISY)
+        assert np.all(np.abs(c - 0.1) < 0.012), (seed, c.min(), c.max())
+
+
+def test_the_band_limit_keeps_a_noise_free_seeker_on_its_peaks():
+    for peak in (0.1, 0.25):
+        surf = peak_surface(peak, 0.8)
+        c = drive(surf, 0.1, 3.0, cfg=NOISY)
+        assert all(float(surf.mu(x)) > 0.98 * 0.8 for x in c[int(1.0 / DT):]), peak
