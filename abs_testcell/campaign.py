@@ -21,6 +21,7 @@ one panel per law.
 from __future__ import annotations
 
 import csv
+import dataclasses
 import hashlib
 import itertools
 import json
@@ -90,6 +91,24 @@ def load_spec(name_or_path: str) -> tuple[CampaignSpec, Path]:
     for m in spec.members:
         plant_preset(m)  # a one-line error for a member that is not in the family
     return spec, p
+
+
+def subset(spec: CampaignSpec, members: list[str] | None = None, scenarios: list[str] | None = None,
+           laws: list[str] | None = None, seeds: list[int] | None = None) -> CampaignSpec:
+    """The campaign on part of its members, scenarios and laws, or on other seeds (a wider
+    sample of one cell: ``--seeds 1-20``). A name the spec does not have is an error."""
+    def pick(kind: str, names: list[str] | None, have: tuple[str, ...] | list[str]) -> tuple[str, ...]:
+        if names is None:
+            return tuple(have)
+        unknown = [n for n in names if n not in have]
+        if unknown:
+            raise UserError(f"--{kind} {','.join(unknown)}: not in the campaign (it has: {', '.join(have)})")
+        return tuple(names)
+
+    m = pick("members", members, spec.members)
+    keep = pick("scenarios", scenarios, list(spec.scenarios))
+    return dataclasses.replace(spec, members=m, scenarios={k: spec.scenarios[k] for k in keep}, laws=pick("laws", laws, spec.laws),
+                               seeds=tuple(seeds) if seeds is not None else spec.seeds, rate_axis=tuple(x for x in spec.rate_axis if x in m))
 
 
 @dataclass(frozen=True)

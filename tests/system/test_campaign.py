@@ -95,18 +95,29 @@ def test_campaign_bad_inputs(tmp_path):
     assert p.returncode == 2 and "no plant 'rate_1000' in the family" in p.stderr, p.stderr
     p = run_py(["-m", "abs_testcell.cli", "campaign", str(bad).replace("bad", "none"), "--out", str(tmp_path / "x"), "--workers", "0"])
     assert p.returncode == 2 and "--workers 0" in p.stderr
+    # a subset names what the campaign has; seeds are numbers
+    p = run_py(["-m", "abs_testcell.cli", "campaign", "family", "--out", str(tmp_path / "x"), "--members", "drum,rate_1000"])
+    assert p.returncode == 2 and p.stderr.strip().splitlines()[-1].startswith("error: --members rate_1000: not in the campaign (it has: drum, "), p.stderr
+    p = run_py(["-m", "abs_testcell.cli", "campaign", "family", "--out", str(tmp_path / "x"), "--scenarios", "peak005_mu12,dry"])
+    assert p.returncode == 2 and "error: --scenarios dry: not in the campaign" in p.stderr, p.stderr
+    p = run_py(["-m", "abs_testcell.cli", "campaign", "family", "--out", str(tmp_path / "x"), "--seeds", "1-x"])
+    assert p.returncode == 2 and "'1-x': expected seeds as 1-20 or 1,4,7" in p.stderr and "Traceback" not in p.stderr, p.stderr
+    assert not (tmp_path / "x").exists()
 
 
 def test_campaign_on_a_local_cluster_by_default(tmp_path):
     """Without --scheduler: a local Dask cluster of worker processes (here one), started and
-    stopped by the command itself."""
+    stopped by the command itself; --members, --laws and --seeds take part of the campaign,
+    or other seeds."""
     spec = tmp_path / "one.yaml"
-    spec.write_text(SPEC.replace("members: [drum, rate_10]", "members: [drum]").replace("laws: [robust, bang_bang]", "laws: [robust]")
-                    .replace("constants: identified", "constants: shipped"))
+    spec.write_text(SPEC.replace("constants: identified", "constants: shipped"))
     out = tmp_path / "local"
-    p = run_py(["-m", "abs_testcell.cli", "campaign", str(spec), "--out", str(out), "--workers", "1", "--no-plot"], timeout=600)
+    p = run_py(["-m", "abs_testcell.cli", "campaign", str(spec), "--out", str(out), "--workers", "1", "--no-plot",
+                "--members", "drum", "--laws", "robust", "--seeds", "2"], timeout=600)
     assert p.returncode == 0, p.stderr[-2000:]
+    assert "1 members x 1 scenarios x 1 laws x 1 seeds" in p.stderr, p.stderr[-2000:]
     (row,) = list(csv.DictReader(open(out / "results.csv")))
+    assert (row["member"], row["law"], row["seed"]) == ("drum", "robust", "2"), row
     assert row["ok"] == "True" and float(row["efficiency"]) > 0.95, row
     assert int(row["worker_pid"]) > 0  # a worker process ran it
     # the local scheduler's INFO chatter stays out of the CLI's stderr (Dask's config sets INFO)
